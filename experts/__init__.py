@@ -1,0 +1,1 @@
+"""Demonstrators: scripted, motion-planned and RL experts. They never import policies."""

@@ -1,0 +1,119 @@
+"""Demonstration collection: roll the expert out, keep only successful episodes, record the
+expert's success rate over every attempt (the common protocol of DP3 and H3DP)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from tqdm import tqdm
+
+from harness import provenance, registry, seeding
+from harness.demo_store import DemoWriter, check_output_dir
+from harness.errors import HarnessError
+from harness.rollout import run_episode
+from harness.suites.base import Suite
+
+RECORDED_KEYS = ("rgb", "depth", "proprio", "state")
+
+
+@dataclass
+class ExpertStats:
+    task: str
+    successes: int
+    attempts: int
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.attempts if self.attempts else 0.0
+
+
+@dataclass
+class CollectResult:
+    out: Path
+    stats: ExpertStats
+    content_hash: str
+    frames: int
+    seconds: float
+
+    def summary_line(self) -> str:
+        s = self.stats
+        return (f"expert success {100 * s.success_rate:.1f}% ({s.successes}/{s.attempts} attempts); "
+                f"dataset hash {self.content_hash}")
+
+
+def make_expert(suite: Suite, expert_name: str | None, task: str):
+    name = expert_name or suite.config.expert
+    expert_cls = registry.get("experts", name)
+    if suite.name not in getattr(expert_cls, "suites", (suite.name,)):
+        raise HarnessError(f"expert {name!r} does not support suite {suite.name!r}")
+    return name, expert_cls(task)
+
+
+def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, expert_name: str | None = None,
+            overwrite: bool = False, image_size: tuple[int, int] | None = None, camera: str | None = None,
+            max_attempts: int | None = None, progress: bool = True) -> CollectResult:
+    suite.check_task(task)
+    if episodes < 1:
+        raise HarnessError(f"--episodes must be at least 1, got {episodes}")
+    check_output_dir(out, overwrite)  # fail before any simulator work
+    name, expert = make_expert(suite, expert_name, task)
+    max_attempts = max_attempts or 4 * episodes
+    started = time.perf_counter()
+    env = suite.make_env(task, image_size=image_size, camera=camera)
+    attrs = {
+        "suite": suite.name, "task": task, "simulator_versions": suite.versions(),
+        "expert": name, "expert_kind": getattr(expert, "kind", "unknown"), "seed": seed,
+        "episode_seed_scheme": f"demo_episode_seed(seed, i) = seed * {seeding.EPISODES_PER_SEED} + i",
+        "image_size": list(image_size or suite.config.image_size),
+        "max_episode_steps": env.max_episode_steps, "shadows": suite.config.shadows,
+        "provenance": provenance.environment(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    stats = ExpertStats(task, 0, 0)
+    try:
+        with DemoWriter(out, attrs, overwrite=overwrite) as writer, \
+                tqdm(total=episodes, desc=f"collect {task}", unit="demo", disable=not progress) as bar:
+            while writer.n_episodes < episodes:
+                if stats.attempts >= max_attempts:
+                    raise HarnessError(f"expert {name!r} succeeded in only {stats.successes}/{stats.attempts} "
+                                       f"attempts on {task}; fewer than the {episodes} demos asked for")
+                episode_seed = seeding.demo_episode_seed(seed, stats.attempts)
+                expert.reset()
+                episode = run_episode(env, expert.act, episode_seed, record=RECORDED_KEYS)
+                stats.attempts += 1
+                if episode.success:
+                    stats.successes += 1
+                    writer.add_episode(episode.arrays(), episode_seed)
+                    bar.update(1)
+                bar.set_postfix(attempts=stats.attempts, success=f"{100 * stats.success_rate:.0f}%")
+            camera_model = env.camera_model()
+            content_hash = writer.commit({
+                "camera": camera_model.to_dict() if camera_model else None,
+                "expert_successes": stats.successes, "expert_attempts": stats.attempts,
+                "expert_success_rate": stats.success_rate,
+            })
+            frames = writer.n_frames
+    finally:
+        env.close()
+    return CollectResult(out, stats, content_hash, frames, time.perf_counter() - started)
+
+
+def expert_success(suite: Suite, task: str, attempts: int, seed: int, *, expert_name: str | None = None) -> ExpertStats:
+    """Success of the expert over `attempts` episodes without rendering (physics only: same
+    outcomes as collection, which renders but never feeds images to the expert)."""
+    suite.check_task(task)
+    _, expert = make_expert(suite, expert_name, task)
+    env = suite.make_env(task, render=False)
+    stats = ExpertStats(task, 0, 0)
+    try:
+        for index in range(attempts):
+            expert.reset()
+            episode = run_episode(env, expert.act, seeding.demo_episode_seed(seed, index))
+            stats.attempts += 1
+            stats.successes += int(episode.success)
+    finally:
+        env.close()
+    return stats

@@ -1,0 +1,74 @@
+"""`harness doctor`: which pieces of the stack work here, and exactly what to install if not."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from importlib.metadata import PackageNotFoundError, version
+
+from harness import gl
+
+# Renders one RGB-D frame of a Meta-World task in a fresh interpreter (the GL backend is fixed
+# at MuJoCo's first import, so each backend needs its own process).
+_PROBE = """
+import json, sys, time
+from harness import registry
+suite = registry.get("suites", "metaworld")()
+t = time.perf_counter()
+env = suite.make_env("reach", image_size=(64, 64))
+obs = env.reset(0)
+depth = obs["depth"]
+print(json.dumps({"rgb_shape": list(obs["rgb"].shape), "depth_min_m": float(depth[depth > 0].min()),
+                  "depth_max_m": float(depth.max()), "seconds": time.perf_counter() - t}))
+"""
+
+PACKAGES = ("numpy", "zarr", "torch", "diffusers", "mujoco", "metaworld", "gymnasium", "mani-skill",
+            "robosuite", "gymnasium-robotics", "stable-baselines3", "ray")
+
+
+def probe_backend(backend: str, timeout: float = 120.0) -> tuple[bool, str]:
+    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    try:
+        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                              timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return False, f"timed out after {timeout:.0f} s"
+    if proc.returncode == 0:
+        result = json.loads(proc.stdout.strip().splitlines()[-1])
+        return True, (f"rendered {result['rgb_shape']} RGB-D, depth {result['depth_min_m']:.2f}-"
+                      f"{result['depth_max_m']:.2f} m, {result['seconds']:.1f} s")
+    last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+    return False, last
+
+
+def run_doctor(print_fn=print) -> int:
+    print_fn(f"python {sys.version.split()[0]} at {sys.executable}")
+    for name in PACKAGES:
+        try:
+            print_fn(f"  {name:20s} {version(name)}")
+        except PackageNotFoundError:
+            print_fn(f"  {name:20s} not installed")
+    try:
+        version("metaworld")
+    except PackageNotFoundError:
+        print_fn("FAIL: Meta-World is not installed: pip install -e '.[metaworld]'")
+        return 1
+    effective = os.environ.get("MUJOCO_GL", "egl")  # the harness defaults to EGL
+    working = []
+    for backend in gl.BACKENDS:
+        ok, detail = probe_backend(backend)
+        print_fn(f"GL backend {backend:7s} {'ok  ' if ok else 'FAIL'} {detail}")
+        if ok:
+            working.append(backend)
+        else:
+            print_fn(f"  to fix: {gl.INSTALL_HINT[backend]}")
+    if not working:
+        print_fn("FAIL: no headless GL backend renders; install the packages named above")
+        return 1
+    if effective not in working:
+        print_fn(f"FAIL: MUJOCO_GL={effective} does not render here; export MUJOCO_GL={working[0]}")
+        return 1
+    print_fn(f"ok: rendering works with MUJOCO_GL={effective}")
+    return 0

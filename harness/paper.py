@@ -1,0 +1,42 @@
+"""The paper's reference numbers (results/paper/*.csv, transcribed from the LaTeX source)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from harness.errors import HarnessError
+from harness.provenance import REPO_ROOT
+
+PAPER_DIR = REPO_ROOT / "results" / "paper"
+
+# Our suite names -> the `benchmark` column of the paper's CSVs.
+BENCHMARK_OF_SUITE = {"metaworld": "MetaWorld", "adroit": "Adroit", "maniskill": "ManiSkill",
+                      "dexart": "DexArt", "robotwin": "RoboTwin"}
+
+
+def load(table: str) -> pd.DataFrame:
+    path = PAPER_DIR / f"{table}.csv"
+    if not path.exists():
+        raise HarnessError(f"paper table {path} is missing; it ships with the repository under results/paper/")
+    return pd.read_csv(path)
+
+
+def to_markdown(df: pd.DataFrame, float_format: str = "{:.1f}") -> str:
+    """A GitHub Markdown table (pandas' own needs the optional `tabulate`)."""
+    def cell(value) -> str:
+        if isinstance(value, float):
+            return "—" if pd.isna(value) else float_format.format(value)
+        return str(value)
+
+    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join(lines) + "\n"
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)

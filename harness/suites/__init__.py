@@ -1,0 +1,1 @@
+"""Suites: simulator adapters behind one observation/action interface (see `base.py`)."""

@@ -1,0 +1,171 @@
+"""The interface every suite implements, and its YAML config.
+
+Observations are plain dicts of numpy arrays, the same for every simulator:
+  rgb      (H, W, 3) uint8, upright
+  depth    (H, W) float32, metric depth in metres along the optical axis; 0 = no return
+  proprio  (P,) float32, robot proprioception
+  state    (S,) float64, full simulator state vector (for scripted/RL experts, never for policies)
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any
+
+import numpy as np
+import yaml
+
+from harness.errors import HarnessError
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """Pinhole camera in the OpenCV convention (x right, y down, z forward), in pixel indices.
+
+    A pixel (u, v) with depth z back-projects to camera point ((u - cx) z / fx, (v - cy) z / fy, z),
+    and ``cam_to_world`` maps it to the world frame.
+    """
+
+    name: str
+    height: int
+    width: int
+    intrinsics: np.ndarray  # (3, 3)
+    cam_to_world: np.ndarray  # (4, 4)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "height": self.height,
+            "width": self.width,
+            "intrinsics": self.intrinsics.tolist(),
+            "cam_to_world": self.cam_to_world.tolist(),
+        }
+
+
+@dataclass(frozen=True)
+class SuiteConfig:
+    name: str
+    simulator: str
+    expert: str
+    camera: str
+    image_size: tuple[int, int]  # (height, width)
+    max_episode_steps: int
+    shadows: bool
+    max_valid_depth_m: float
+    depth_range_m: tuple[float, float]
+    groups: dict[str, list[str]]
+    paper_groups: list[str]
+    cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    @classmethod
+    def from_yaml_text(cls, text: str, source: str) -> SuiteConfig:
+        try:
+            raw = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
+        if not isinstance(raw, dict):
+            raise HarnessError(f"{source}: expected a mapping at the top level")
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(raw) - known)
+        if unknown:
+            raise HarnessError(f"{source}: unknown key(s) {', '.join(unknown)}")
+        missing = sorted(f.name for f in dataclasses.fields(cls)
+                         if f.name not in raw and f.default is dataclasses.MISSING
+                         and f.default_factory is dataclasses.MISSING)
+        if missing:
+            raise HarnessError(f"{source}: missing key(s) {', '.join(missing)}")
+        raw["image_size"] = tuple(int(x) for x in raw["image_size"])
+        raw["depth_range_m"] = tuple(float(x) for x in raw["depth_range_m"])
+        config = cls(**raw)
+        for group in config.paper_groups:
+            if group not in config.groups:
+                raise HarnessError(f"{source}: paper group {group!r} is not among the groups")
+        return config
+
+    @classmethod
+    def packaged(cls, name: str) -> SuiteConfig:
+        path = resources.files("harness") / "configs" / "suites" / f"{name}.yaml"
+        return cls.from_yaml_text(path.read_text(), f"suite config {name}.yaml")
+
+
+class SuiteEnv(abc.ABC):
+    """One task of one suite, rendering RGB-D from one camera."""
+
+    task: str
+    action_dim: int
+    max_episode_steps: int
+
+    @abc.abstractmethod
+    def reset(self, seed: int) -> dict[str, np.ndarray]:
+        """Start an episode whose initial state (object and goal positions) is a function of seed."""
+
+    @abc.abstractmethod
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool, dict[str, Any]]:
+        """Apply one action; returns (observation, success, info)."""
+
+    @abc.abstractmethod
+    def camera_model(self) -> CameraModel | None:
+        """The rendering camera, or None when the env was made without rendering."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        pass
+
+
+class Suite(abc.ABC):
+    """A set of tasks on one simulator, with groups as in the paper's tables."""
+
+    config_name: str
+
+    def __init__(self, config: SuiteConfig | None = None):
+        self.config = config or SuiteConfig.packaged(self.config_name)
+
+    @property
+    def name(self) -> str:
+        return self.config.name
+
+    @property
+    def tasks(self) -> list[str]:
+        ordered: dict[str, None] = {}
+        for members in self.config.groups.values():
+            ordered.update(dict.fromkeys(members))
+        return list(ordered)
+
+    @property
+    def paper_tasks(self) -> list[str]:
+        return [t for g in self.config.paper_groups for t in self.config.groups[g]]
+
+    def group_of(self, task: str) -> str:
+        for group, members in self.config.groups.items():
+            if task in members:
+                return group
+        raise HarnessError(f"unknown task {task!r} for suite {self.name!r}")
+
+    def check_task(self, task: str) -> str:
+        if task not in self.tasks:
+            raise HarnessError(
+                f"unknown task {task!r} for suite {self.name!r}; known: {', '.join(self.tasks)}")
+        return task
+
+    def resolve_tasks(self, spec: str) -> list[str]:
+        """'all' (the paper's tasks), a group name, or a comma-separated list of tasks/groups."""
+        if spec == "all":
+            return self.paper_tasks
+        resolved: dict[str, None] = {}
+        for item in (s.strip() for s in spec.split(",") if s.strip()):
+            members = self.config.groups.get(item, [item])
+            resolved.update(dict.fromkeys(self.check_task(t) for t in members))
+        if not resolved:
+            raise HarnessError(f"no tasks in {spec!r}")
+        return list(resolved)
+
+    @abc.abstractmethod
+    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
+                 camera: str | None = None) -> SuiteEnv:
+        """Build the env for one task (imports the simulator here, not at module import)."""
+
+    @abc.abstractmethod
+    def versions(self) -> dict[str, str]:
+        """Simulator package versions, recorded in every dataset and result."""

@@ -1,0 +1,150 @@
+"""Meta-World (metaworld 3.x, v3 envs on MuJoCo) with RGB and metric depth from one camera.
+
+Seeding: Meta-World ignores ``reset(seed=)`` (Metaworld issues #555/#496) and its MT1 benchmark
+draws from 50 fixed layouts. We use the goal-observable v3 classes with ``seeded_rand_vec``, and
+before every episode reset the MuJoCo data and reseed the env's generator with the episode seed,
+so object and goal positions are a function of that seed alone, whatever ran before.
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import version
+from typing import Any
+
+import numpy as np
+
+from harness import gl
+from harness.errors import HarnessError
+from harness.registry import register_suite
+from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
+from harness.suites.mujoco_camera import MujocoRGBDCamera
+
+# The first 4 entries of Meta-World's observation: end-effector xyz and gripper opening.
+PROPRIO_DIM = 4
+
+
+def _import_metaworld():
+    gl.ensure_backend()
+    try:
+        import metaworld  # noqa: F401
+        import mujoco
+        from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+    except ImportError as exc:
+        raise HarnessError(
+            f"Meta-World is not installed ({exc}); install it with: pip install -e '.[metaworld]'"
+        ) from exc
+    except Exception as exc:  # MuJoCo raises a plain RuntimeError/AttributeError for a bad GL backend
+        raise HarnessError(
+            f"MuJoCo failed to load with MUJOCO_GL={gl.ensure_backend()} ({exc}); run `harness doctor`"
+        ) from exc
+    return mujoco, ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+
+
+class MetaWorldEnv(SuiteEnv):
+    action_dim = 4
+
+    def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int],
+                 camera: str):
+        mujoco, env_classes = _import_metaworld()
+        self._mujoco = mujoco
+        self.task = task
+        self.max_episode_steps = config.max_episode_steps
+        self._env = env_classes[f"{task}-v3-goal-observable"](seed=0)
+        self._env._freeze_rand_vec = False
+        self._env.seeded_rand_vec = True
+        # Meta-World raises if stepped past max_path_length; our cap is its cap.
+        self._env.max_path_length = config.max_episode_steps
+        model = self._env.model
+        if not config.shadows:
+            model.light_castshadow[:] = 0
+        self._renderer = None
+        self._camera_name = camera
+        self._camera_id = -1
+        if render:
+            if camera not in config.cameras:
+                raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
+            self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            if self._camera_id < 0:
+                raise HarnessError(f"camera {camera!r} is not in the {task} model")
+            self._rotate_180 = bool(config.cameras[camera].get("rotate_180", False))
+            self._height, self._width = image_size
+            self._max_depth = config.max_valid_depth_m
+            try:
+                self._renderer = MujocoRGBDCamera(model, self._env.data, self._camera_id,
+                                                  self._height, self._width)
+                self._renderer.render()
+            except Exception as exc:
+                raise HarnessError(
+                    f"offscreen rendering failed with MUJOCO_GL={gl.ensure_backend()} ({exc}); "
+                    "run `harness doctor`") from exc
+
+    @property
+    def model(self):
+        """The MuJoCo model (for geometry checks such as ray casts against rendered depth)."""
+        return self._env.model
+
+    @property
+    def data(self):
+        return self._env.data
+
+    def reset(self, seed: int) -> dict[str, np.ndarray]:
+        self._mujoco.mj_resetData(self._env.model, self._env.data)
+        self._env.seed(int(seed))
+        state, _ = self._env.reset()
+        return self._observe(state)
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool, dict[str, Any]]:
+        action = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+        state, reward, _, truncated, info = self._env.step(action)
+        info = {**info, "reward": float(reward), "truncated": bool(truncated)}
+        return self._observe(state), bool(info["success"]), info
+
+    def _observe(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        obs = {"state": state.astype(np.float64), "proprio": state[:PROPRIO_DIM].astype(np.float32)}
+        if self._renderer is not None:
+            rgb, depth = self._renderer.render()
+            depth[depth > self._max_depth] = 0.0
+            if self._rotate_180:
+                rgb, depth = rgb[::-1, ::-1], depth[::-1, ::-1]
+            obs["rgb"] = np.ascontiguousarray(rgb)
+            obs["depth"] = np.ascontiguousarray(depth)
+        return obs
+
+    def camera_model(self) -> CameraModel | None:
+        if self._renderer is None:
+            return None
+        model, data = self._env.model, self._env.data
+        fovy = np.deg2rad(model.cam_fovy[self._camera_id])
+        focal = 0.5 * self._height / np.tan(0.5 * fovy)
+        intrinsics = np.array([[focal, 0.0, (self._width - 1) / 2.0],
+                               [0.0, focal, (self._height - 1) / 2.0],
+                               [0.0, 0.0, 1.0]])
+        # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
+        rotation = data.cam_xmat[self._camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        if self._rotate_180:
+            rotation = rotation @ np.diag([-1.0, -1.0, 1.0])
+        cam_to_world = np.eye(4)
+        cam_to_world[:3, :3] = rotation
+        cam_to_world[:3, 3] = data.cam_xpos[self._camera_id]
+        return CameraModel(self._camera_name, self._height, self._width, intrinsics, cam_to_world)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._env.close()
+
+
+@register_suite("metaworld")
+class MetaWorldSuite(Suite):
+    config_name = "metaworld"
+
+    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
+                 camera: str | None = None) -> MetaWorldEnv:
+        self.check_task(task)
+        return MetaWorldEnv(task, self.config, render=render,
+                            image_size=tuple(image_size or self.config.image_size),
+                            camera=camera or self.config.camera)
+
+    def versions(self) -> dict[str, str]:
+        return {pkg: version(pkg) for pkg in ("metaworld", "mujoco", "gymnasium")}

@@ -1,0 +1,65 @@
+"""One-pass RGB + metric depth from a MuJoCo camera, shared by every MuJoCo-based suite.
+
+Two details decide whether depth is metric to the millimetre (both checked against MuJoCo ray casts
+in tests/test_metaworld_suite.py):
+- multisampling is off (``vis.quality.offsamples = 0``): a resolved MSAA depth buffer mixes
+  sub-pixel samples and was 4-8 mm off on slanted surfaces at 128x128; without it depth matches
+  ray casts to ~1e-6 m and rendering is ~2x faster (at the cost of anti-aliased edges in RGB);
+- the depth buffer is read in MuJoCo's reversed-Z mode (``mjDEPTH_ZEROFAR``), whose float precision
+  holds at a metre or two, and converted with the model's near/far clip planes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def reversed_zbuffer_to_metres(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
+    """Reversed-Z depth-buffer values (1 at the near plane, 0 at the far plane) to metres along
+    the optical axis: the inverse of the perspective projection near*far / (z*(far-near) + near)."""
+    z = zbuffer.astype(np.float64)
+    return (near * far / (z * (far - near) + near)).astype(np.float32)
+
+
+class MujocoRGBDCamera:
+    def __init__(self, model, data, camera_id: int, height: int, width: int):
+        import mujoco
+
+        self._mujoco = mujoco
+        self._model, self._data = model, data
+        model.vis.quality.offsamples = 0
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        self.height, self.width = height, width
+        self.near = float(model.vis.map.znear * model.stat.extent)
+        self.far = float(model.vis.map.zfar * model.stat.extent)
+        self._gl = mujoco.GLContext(width, height)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=10_000)
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = camera_id
+        self._option = mujoco.MjvOption()
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+        self._zbuffer = np.empty((height, width), dtype=np.float32)
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """(rgb uint8 (H, W, 3), depth float32 metres (H, W)), row 0 at the top of the image."""
+        mj = self._mujoco
+        self._gl.make_current()
+        mj.mjv_updateScene(self._model, self._data, self._option, None, self._camera,
+                           mj.mjtCatBit.mjCAT_ALL, self._scene)
+        mj.mjr_render(self._rect, self._scene, self._context)
+        mj.mjr_readPixels(self._rgb, self._zbuffer, self._rect, self._context)
+        # OpenGL rows run bottom-up.
+        return self._rgb[::-1].copy(), reversed_zbuffer_to_metres(self._zbuffer[::-1], self.near, self.far)
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._context.free()
+            self._gl.free()
+            self._gl = None
