@@ -8,6 +8,7 @@ import numpy as np
 
 from harness.errors import HarnessError
 from harness.registry import register_expert
+from harness.suites.metaworld import import_metaworld
 
 
 @register_expert("metaworld-scripted")
@@ -18,6 +19,7 @@ class MetaWorldScriptedExpert:
     kind = "scripted"
 
     def __init__(self, task: str):
+        import_metaworld()  # one clear error for a missing simulator or a broken GL backend
         from metaworld.policies import ENV_POLICY_MAP
 
         key = f"{task}-v3"

@@ -23,7 +23,7 @@ from harness.suites.mujoco_camera import MujocoRGBDCamera
 PROPRIO_DIM = 4
 
 
-def _import_metaworld():
+def import_metaworld():
     gl.ensure_backend()
     try:
         import metaworld  # noqa: F401
@@ -45,7 +45,7 @@ class MetaWorldEnv(SuiteEnv):
 
     def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int],
                  camera: str):
-        mujoco, env_classes = _import_metaworld()
+        mujoco, env_classes = import_metaworld()
         self._mujoco = mujoco
         self.task = task
         self.max_episode_steps = config.max_episode_steps

@@ -12,8 +12,9 @@ max_episode_steps: 500
 shadows: false
 # Pixels farther than this (the far plane behind open sky) read as 0 = "no return", as on a real sensor.
 max_valid_depth_m: 10.0
-# Fixed workspace depth range for depth-aware layering (docs/design-choices.md, "d_min/d_max").
-depth_range_m: [0.5, 2.0]
+# Fixed workspace depth range for depth-aware layering (docs/design-choices.md, "d_min/d_max"):
+# from corner2 the robot, table and objects lie at 1.1-2.0 m; the floor and walls lie beyond.
+depth_range_m: [1.0, 2.2]
 cameras:
   # corner2 is mounted upside down in Meta-World's XML; rotate 180 degrees so frames are upright.
   corner2: {rotate_180: true}

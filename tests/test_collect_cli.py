@@ -1,0 +1,120 @@
+"""`harness collect` and `harness list` end to end on the real Meta-World simulator."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from harness.cli import main
+from harness.demo_store import DemoDataset
+
+SUMMARY = re.compile(r"^expert success \d+\.\d% \((\d+)/(\d+) attempts\); dataset hash ([0-9a-f]{64})$")
+
+
+def collect(out, seed, capsys, *extra):
+    rc = main(["collect", "--suite", "metaworld", "--task", "reach", "--episodes", "2", "--seed", str(seed),
+               "--out", str(out), "--image-size", "32x32", "--quiet", *extra])
+    captured = capsys.readouterr()
+    return rc, captured.out.strip().splitlines(), captured.err.strip().splitlines()
+
+
+@pytest.mark.sim
+def test_same_seed_same_hash_other_seed_other_layouts(tmp_path, capsys):
+    rc, out_a, _ = collect(tmp_path / "a.zarr", 0, capsys)
+    assert rc == 0
+    match = SUMMARY.match(out_a[-1])
+    assert match, out_a
+    _, _, hash_a = match.groups()
+    _, out_b, _ = collect(tmp_path / "b.zarr", 0, capsys)
+    _, out_c, _ = collect(tmp_path / "c.zarr", 1, capsys)
+    hash_b, hash_c = SUMMARY.match(out_b[-1]).group(3), SUMMARY.match(out_c[-1]).group(3)
+    assert hash_a == hash_b != hash_c
+
+    a, c = DemoDataset(tmp_path / "a.zarr"), DemoDataset(tmp_path / "c.zarr")
+    assert a.verify() == hash_a
+    goal_a = a.read("state", 0, 1)[0, -3:]
+    goal_c = c.read("state", 0, 1)[0, -3:]
+    assert np.linalg.norm(goal_a - goal_c) > 1e-3  # reach's goal position moved with the seed
+    assert a.attrs["seed"] == 0 and list(a.episode_seeds) == [0, 1]
+    assert list(c.episode_seeds) == [100_000, 100_001]
+    for key in ("simulator_versions", "expert", "image_size", "camera", "provenance", "content_hash"):
+        assert key in a.attrs
+    assert a.attrs["simulator_versions"]["metaworld"] == "3.1.1"
+    assert a.attrs["camera"]["name"] == "corner2"
+    assert a.read("rgb", 0, 1).shape == (1, 32, 32, 3)
+
+
+@pytest.mark.sim
+def test_existing_output_is_refused_and_untouched(tmp_path, capsys):
+    out = tmp_path / "a.zarr"
+    assert collect(out, 0, capsys)[0] == 0
+    before = DemoDataset(out).content_hash
+    rc, stdout, stderr = collect(out, 1, capsys)
+    assert rc == 2 and stdout == [] and len(stderr) == 1
+    assert stderr[0].startswith("error: ") and "--overwrite" in stderr[0]
+    assert DemoDataset(out).content_hash == before
+    assert collect(out, 1, capsys, "--overwrite")[0] == 0
+    assert DemoDataset(out).content_hash != before
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--suite", "metaworld", "--task", "no-such-task"], "unknown task 'no-such-task'"),
+    (["--suite", "nosuite", "--task", "reach"], "unknown suite 'nosuite'"),
+    (["--suite", "metaworld", "--task", "reach", "--image-size", "big"], "--image-size must look like"),
+])
+def test_bad_input_is_one_error_line(tmp_path, capsys, argv, message):
+    rc = main(["collect", *argv, "--out", str(tmp_path / "x.zarr"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and message in err[0]
+    assert not (tmp_path / "x.zarr").exists()
+
+
+def _run_cli_in_subprocess(code, env_extra, tmp_path):
+    env = {**os.environ, **env_extra}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path,
+                          timeout=120)
+
+
+def test_missing_simulator_is_one_error_line(tmp_path):
+    code = ("import sys; sys.modules['metaworld'] = None\n"
+            "from harness.cli import main\n"
+            "sys.exit(main(['collect', '--suite', 'metaworld', '--task', 'reach', '--out', 'x.zarr']))")
+    proc = _run_cli_in_subprocess(code, {}, tmp_path)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1
+    assert "Meta-World is not installed" in lines[0] and "pip install" in lines[0]
+
+
+@pytest.mark.sim
+def test_broken_gl_backend_is_one_error_line(tmp_path):
+    code = ("import sys\nfrom harness.cli import main\n"
+            "sys.exit(main(['collect', '--suite', 'metaworld', '--task', 'reach', '--out', 'x.zarr']))")
+    proc = _run_cli_in_subprocess(code, {"MUJOCO_GL": "no-such-backend"}, tmp_path)
+    lines = [line for line in proc.stderr.strip().splitlines() if line.startswith("error:")]
+    assert proc.returncode == 2 and len(lines) == 1 and "harness doctor" in lines[0]
+    assert not (tmp_path / "x.zarr").exists()
+
+
+def test_list_json_shows_groups_of_the_paper(capsys):
+    assert main(["list", "--json"]) == 0
+    listing = json.loads(capsys.readouterr().out)
+    groups = listing["suites"]["metaworld"]["groups"]
+    assert [len(groups[g]) for g in ("medium", "hard", "hard++")] == [11, 5, 5]
+    assert "metaworld-scripted" in listing["experts"]
+
+
+def test_list_text(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "metaworld" in out and "hard++ [paper] (5)" in out
+
+
+@pytest.mark.sim
+def test_doctor_renders_here(capsys):
+    assert main(["doctor"]) == 0
+    out = capsys.readouterr().out
+    assert "GL backend egl     ok" in out
