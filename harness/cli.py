@@ -84,6 +84,89 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
     return 0
 
 
+def _suites(spec: str) -> list:
+    if spec == "all":
+        return [_suite(name) for name in registry.names("suites") if name != "smoke"]
+    return [_suite(name) for name in spec.split(",")]
+
+
+def _policies(spec: str) -> list[str]:
+    names = [p.strip() for p in spec.split(",") if p.strip()]
+    for name in names:
+        registry.get("policies", name)  # unknown names fail here, before any work
+    return names
+
+
+def _seeds(args: argparse.Namespace) -> list[int]:
+    if args.seeds < 1:
+        raise HarnessError(f"--seeds must be at least 1, got {args.seeds}")
+    return list(range(args.first_seed, args.first_seed + args.seeds))
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from harness.budgets import resolve
+    from harness.runner import run_one
+
+    suite = _suite(args.suite)
+    _policies(args.policy)
+    config = resolve(args.budget, suite.name, args.policy)
+    run_one(suite, args.task, config, args.seed, Path(args.out), Path(args.data), progress=not args.quiet)
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from harness.budgets import resolve
+    from harness.report import write_report
+    from harness.runner import run_one
+
+    suites = _suites(args.suite)
+    policies = _policies(args.policies)
+    seeds = _seeds(args)
+    budget = args.budget or ("smoke" if args.suite == "smoke" else "cpu")
+    if args.budget is None:
+        print(f"budget: {budget} (default; --budget paper for the paper's settings, a GPU/cluster job)")
+    plan = [(suite, task, policy, seed) for suite in suites
+            for task in (suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks)
+            for policy in policies for seed in seeds]
+    print(f"{len(plan)} runs: suites {','.join(s.name for s in suites)}; policies {','.join(policies)}; "
+          f"seeds {seeds}; budget {budget}; results in {args.out}")
+    configs = {(suite.name, policy): resolve(budget, suite.name, policy) for suite in suites for policy in policies}
+    failures = 0
+    for suite, task, policy, seed in plan:
+        try:
+            run_one(suite, task, configs[suite.name, policy], seed, Path(args.out), Path(args.data),
+                    progress=not args.quiet)
+        except HarnessError as exc:
+            if not args.keep_going:
+                raise
+            failures += 1
+            print(f"error: {exc}", file=sys.stderr)
+    write_report(Path(args.out), Path(args.out) / "report")
+    if failures:
+        raise HarnessError(f"{failures} of {len(plan)} runs failed; see the errors above and their run.json")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from harness.eval_cli import evaluate_run
+
+    evaluate_run(Path(args.run), args.episodes, args.workers, videos=args.videos)
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from harness.report import write_report
+
+    write_report(Path(args.runs), Path(args.out))
+    return 0
+
+
+def _add_run_location(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="runs", help="results store root (default: runs)")
+    p.add_argument("--data", default="data", help="demo dataset cache (default: data)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="harness", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -115,6 +198,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="output directory for the CSV and Markdown table")
     p.set_defaults(func=cmd_expert_success)
+
+    p = sub.add_parser("train", help="train and evaluate one (task, policy, seed) run")
+    p.add_argument("--suite", required=True)
+    p.add_argument("--task", required=True)
+    p.add_argument("--policy", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | path to a budget .yaml")
+    _add_run_location(p)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("run", help="collect (cached), train, evaluate and report for every task/policy/seed")
+    p.add_argument("--suite", required=True, help="a suite, a comma list, or 'all'")
+    p.add_argument("--tasks", help="tasks or groups (default: the suite's paper tasks)")
+    p.add_argument("--policies", default="dp", help="comma list (default: dp)")
+    p.add_argument("--seeds", type=int, default=1, help="number of training seeds (paper: 3)")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--budget", help="smoke | cpu | paper | a .yaml (default: smoke for --suite smoke, else cpu)")
+    p.add_argument("--keep-going", action="store_true", help="continue after a failed run (prints each error)")
+    _add_run_location(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("eval", help="evaluate a finished run's weights again")
+    p.add_argument("--run", required=True, help="a run directory (holds run.json)")
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--videos", action="store_true", help="write mp4s of the first episodes")
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("report", help="tables (LaTeX, Markdown, CSV) and figures from finished runs")
+    p.add_argument("--runs", default="runs")
+    p.add_argument("--out", default="results/generated")
+    p.set_defaults(func=cmd_report)
     return parser
 
 

@@ -47,7 +47,7 @@ class CollectResult:
 def make_expert(suite: Suite, expert_name: str | None, task: str):
     name = expert_name or suite.config.expert
     expert_cls = registry.get("experts", name)
-    if suite.name not in getattr(expert_cls, "suites", (suite.name,)):
+    if suite.config.simulator not in getattr(expert_cls, "suites", (suite.config.simulator,)):
         raise HarnessError(f"expert {name!r} does not support suite {suite.name!r}")
     return name, expert_cls(task)
 

@@ -216,6 +216,17 @@ class DemoDataset:
             raise HarnessError(f"dataset {self.path} is corrupt: cannot read data/{key} "
                                f"[{start}:{stop}] ({exc.__class__.__name__})") from exc
 
+    def stored_bytes(self) -> int:
+        return sum(int(np.prod(arr.shape)) * np.dtype(arr.dtype).itemsize for arr in self.arrays.values())
+
+    def load_into_memory(self, max_bytes: int) -> bool:
+        """Decode every array into RAM when the whole store fits in `max_bytes`; otherwise keep
+        reading windows lazily from disk (so a dataset larger than RAM still trains)."""
+        if self.stored_bytes() > max_bytes:
+            return False
+        self.arrays = {key: self.read_stored(key, 0, self.n_frames) for key in self.arrays}
+        return True
+
     def verify(self) -> str:
         """Recompute the content hash from the stored arrays; raise if it differs."""
         hasher = hashlib.sha256()

@@ -60,14 +60,29 @@ class SuiteConfig:
     paper_groups: list[str]
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
 
-    @classmethod
-    def from_yaml_text(cls, text: str, source: str) -> SuiteConfig:
+    @staticmethod
+    def _read_yaml(text: str, source: str) -> dict[str, Any]:
         try:
             raw = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
         if not isinstance(raw, dict):
             raise HarnessError(f"{source}: expected a mapping at the top level")
+        if "extends" in raw:  # a variant of a packaged suite: its keys override the base's
+            base = raw.pop("extends")
+            raw = {**SuiteConfig._read_yaml(SuiteConfig._packaged_text(base), f"suite config {base}.yaml"), **raw}
+        return raw
+
+    @staticmethod
+    def _packaged_text(name: str) -> str:
+        path = resources.files("harness") / "configs" / "suites" / f"{name}.yaml"
+        if not path.is_file():
+            raise HarnessError(f"no packaged suite config {name}.yaml")
+        return path.read_text()
+
+    @classmethod
+    def from_yaml_text(cls, text: str, source: str) -> SuiteConfig:
+        raw = cls._read_yaml(text, source)
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(raw) - known)
         if unknown:
@@ -87,8 +102,7 @@ class SuiteConfig:
 
     @classmethod
     def packaged(cls, name: str) -> SuiteConfig:
-        path = resources.files("harness") / "configs" / "suites" / f"{name}.yaml"
-        return cls.from_yaml_text(path.read_text(), f"suite config {name}.yaml")
+        return cls.from_yaml_text(cls._packaged_text(name), f"suite config {name}.yaml")
 
 
 class SuiteEnv(abc.ABC):

@@ -137,6 +137,8 @@ class MetaWorldEnv(SuiteEnv):
 
 @register_suite("metaworld")
 class MetaWorldSuite(Suite):
+    """Meta-World v3 (MuJoCo): 21 paper tasks in Medium/Hard/Hard++ plus easy tasks; RGB-D."""
+
     config_name = "metaworld"
 
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
@@ -148,3 +150,10 @@ class MetaWorldSuite(Suite):
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("metaworld", "mujoco", "gymnasium")}
+
+
+@register_suite("smoke")
+class SmokeSuite(MetaWorldSuite):
+    """Meta-World's easiest task, for end-to-end checks in minutes."""
+
+    config_name = "smoke"

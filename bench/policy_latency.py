@@ -1,0 +1,118 @@
+"""Train-step and inference latency of policies per budget, and the trainer's data-loading share.
+
+    python bench/policy_latency.py [--budgets smoke,cpu,paper] [--policies dp,dp_depth] [--data DATASET.zarr]
+
+Prints numbers (seconds and ratios measured in this one run), never asserts on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from harness.budgets import resolve
+from harness.policy_factory import build_policy, policy_context
+
+
+def synthetic_batch(config, batch_size: int) -> dict[str, torch.Tensor]:
+    h, w = config.image_size
+    t_o, t_p = config.horizons["obs"], config.horizons["pred"]
+    return {"rgb": torch.randint(0, 255, (batch_size, t_o, h, w, 3), dtype=torch.uint8),
+            "depth": 1 + torch.rand(batch_size, t_o, h, w), "proprio": torch.randn(batch_size, t_o, 4),
+            "action": torch.rand(batch_size, t_p, 4) * 2 - 1}
+
+
+def median_seconds(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
+def model_latency(budget: str, policy_name: str, repeats: int) -> tuple[float, float, int]:
+    config = resolve(budget, "metaworld", policy_name)
+    policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+    policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+    batch = synthetic_batch(config, config.train.batch_size)
+
+    def train_step():
+        loss, _ = policy.compute_loss(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    step = median_seconds(train_step, repeats)
+    policy.eval()
+    obs = {k: v[:1] for k, v in synthetic_batch(config, 1).items() if k != "action"}
+    infer = median_seconds(lambda: policy.predict_action(obs), repeats * 2)
+    return step, infer, sum(p.numel() for p in policy.parameters())
+
+
+def data_wait_share(dataset_path: str, policy_name: str, steps: int) -> tuple[float, float]:
+    """Share of trainer step time spent waiting for batches, lazily from disk and from RAM."""
+    from harness.demo_store import DemoDataset
+    from harness.sampler import WindowSampler, WindowSpec
+    from harness.trainer import WindowDataset
+
+    config = resolve("cpu", "metaworld", policy_name)
+    shares = []
+    for in_memory in (False, True):
+        dataset = DemoDataset(dataset_path)
+        if in_memory:
+            dataset.load_into_memory(1 << 40)
+        if tuple(dataset.arrays["rgb"].shape[1:3]) != tuple(config.image_size):
+            raise SystemExit(f"--data must hold {config.image_size} images (the cpu budget's)")
+        policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+        policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
+        optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+        loader = torch.utils.data.DataLoader(WindowDataset(WindowSampler(dataset, WindowSpec(2, 2, 4),
+                                                                         policy.obs_keys)),
+                                             batch_size=config.train.batch_size, shuffle=True)
+        waited = computed = 0.0
+        iterator = iter(loader)
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            batch = next(iterator)
+            t1 = time.perf_counter()
+            loss, _ = policy.compute_loss(batch)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            waited, computed = waited + t1 - t0, computed + time.perf_counter() - t1
+        shares.append(waited / (waited + computed))
+    return shares[0], shares[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--budgets", default="smoke,cpu,paper")
+    parser.add_argument("--policies", default="dp,dp_depth")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--data", help="an 84x84 demo store, to measure the data-loading share")
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"{'budget':7s} {'policy':10s} {'params':>9s} {'train step (s)':>15s} {'inference (s)':>14s} "
+          f"{'vs dp (train, infer)':>22s}")
+    for budget in args.budgets.split(","):
+        reference = None
+        for policy_name in args.policies.split(","):
+            step, infer, params = model_latency(budget, policy_name, args.repeats)
+            reference = reference or (step, infer)
+            print(f"{budget:7s} {policy_name:10s} {params / 1e6:8.2f}M {step:15.3f} {infer:14.4f} "
+                  f"{step / reference[0]:10.2f}x {infer / reference[1]:9.2f}x")
+    if args.data:
+        lazy, ram = data_wait_share(args.data, args.policies.split(",")[0], steps=30)
+        print(f"data-loading share of step time (cpu budget, batch 64): lazy zarr reads {100 * lazy:.1f}%, "
+              f"in RAM {100 * ram:.1f}%")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,139 @@
+"""Named budgets (`smoke`, `cpu`, `paper`): plain YAML resolved into typed run configs.
+
+A budget has `defaults`, per-suite overrides (`suites:`) and per-policy model options
+(`policies:`). Resolving (budget, suite, policy) gives a `RunConfig`; its JSON form is saved with
+every run and its hash is the run's identity.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from harness.errors import HarnessError
+
+BUDGET_NAMES = ("smoke", "cpu", "paper")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int
+    batch_size: int
+    lr: float
+    betas: tuple[float, float]
+    weight_decay: float
+    lr_schedule: str  # cosine | one_cycle | constant
+    warmup_steps: int
+    grad_clip: float
+    ema: bool
+    eval_every_epochs: int
+    checkpoint_every_epochs: int
+    num_workers: int = 0
+    # Evaluate the untrained policy at epoch 0: the learning curve's floor (excluded from top-k).
+    eval_untrained: bool = False
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    episodes: int
+    workers: int
+    max_episode_steps: int | None
+    videos: int
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    budget: str
+    suite: str
+    policy: str
+    demo_seed: int
+    demos: int
+    image_size: tuple[int, int]
+    horizons: dict[str, int]
+    train: TrainConfig
+    eval: EvalConfig
+    diffusion: dict[str, Any]
+    policy_options: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    def hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    merged = copy.deepcopy(base)
+    for key, value in (override or {}).items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def _typed(cls: type, values: dict[str, Any], where: str):
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise HarnessError(f"{where}: unknown key(s) {', '.join(unknown)}")
+    required = [f.name for f in dataclasses.fields(cls)
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
+    missing = sorted(set(required) - set(values))
+    if missing:
+        raise HarnessError(f"{where}: missing key(s) {', '.join(missing)}")
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def load_budget(name_or_path: str) -> dict[str, Any]:
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml"):
+        if not path.exists():
+            raise HarnessError(f"budget file {path} does not exist")
+        text, source = path.read_text(), str(path)
+    elif name_or_path in BUDGET_NAMES:
+        text = (resources.files("harness") / "configs" / "budgets" / f"{name_or_path}.yaml").read_text()
+        source = f"budget {name_or_path}"
+    else:
+        raise HarnessError(f"unknown budget {name_or_path!r}; known: {', '.join(BUDGET_NAMES)} or a .yaml path")
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
+    if not isinstance(raw, dict) or "defaults" not in raw or "name" not in raw:
+        raise HarnessError(f"{source}: a budget needs `name` and `defaults`")
+    unknown = sorted(set(raw) - {"name", "description", "defaults", "suites"})
+    if unknown:
+        raise HarnessError(f"{source}: unknown top-level key(s) {', '.join(unknown)}")
+    raw["_source"] = source
+    return raw
+
+
+def resolve(budget: str | dict[str, Any], suite: str, policy: str) -> RunConfig:
+    raw = load_budget(budget) if isinstance(budget, str) else budget
+    source = raw["_source"]
+    merged = _merge(raw["defaults"], (raw.get("suites") or {}).get(suite, {}))
+    policy_options = (merged.pop("policies", None) or {}).get(policy, {})
+    try:
+        train = _typed(TrainConfig, merged.pop("train"), f"{source}: train")
+        evaluation = _typed(EvalConfig, merged.pop("eval"), f"{source}: eval")
+        horizons = merged.pop("horizons")
+        if set(horizons) != {"obs", "action", "pred"}:
+            raise HarnessError(f"{source}: horizons needs obs, action and pred")
+        return _typed(RunConfig, {"budget": raw["name"], "suite": suite, "policy": policy, "train": train,
+                                  "eval": evaluation, "horizons": horizons, "policy_options": policy_options,
+                                  **merged}, source)
+    except KeyError as exc:
+        raise HarnessError(f"{source}: missing section {exc}") from exc
+    except TypeError as exc:
+        raise HarnessError(f"{source}: {exc}") from exc

@@ -1,0 +1,36 @@
+# What learns on a 2-core laptop in tens of minutes. Horizons and diffusion steps are the paper's
+# Meta-World values (T_o=2, T_a=2, T_p=4; T=50, DDIM); model, image size, data and epochs are cut.
+name: cpu
+description: learns on a 2-core laptop in tens of minutes per run
+defaults:
+  demo_seed: 0
+  demos: 30
+  image_size: [84, 84]
+  horizons: {obs: 2, action: 2, pred: 4}
+  train:
+    epochs: 50
+    batch_size: 64
+    lr: 3.0e-4  # higher than the paper's 1e-4: ~100x fewer steps
+    betas: [0.95, 0.999]
+    weight_decay: 1.0e-6
+    lr_schedule: cosine
+    warmup_steps: 100
+    grad_clip: 1.0
+    ema: true
+    eval_untrained: true
+    eval_every_epochs: 10
+    checkpoint_every_epochs: 5
+  eval:
+    episodes: 20
+    workers: 2
+    max_episode_steps: 200  # experts finish the easy tasks in 50-130 steps
+    videos: 1
+  diffusion:
+    train_timesteps: 50
+    inference_timesteps: 10
+    sampler: ddim
+    prediction_type: epsilon
+  policies:
+    dp: {encoder: light, feature_dim: 64, down_dims: [64, 128]}
+    dp_depth: {encoder: light, feature_dim: 64, down_dims: [64, 128]}
+suites: {}

@@ -1,0 +1,62 @@
+# The paper's settings (H3DP, Appendix A "Hyperparameters"). Values per benchmark are transcribed
+# from its tables; the source table is named on each block. Values the paper does not give are
+# marked "not in the paper" with where they come from.
+name: paper
+description: paper-scale settings (Appendix A); a GPU/cluster job
+defaults:
+  demo_seed: 0
+  # Appendix C: 50 demos for MetaWorld, Adroit and RoboTwin.
+  demos: 50
+  image_size: [128, 128]
+  horizons: {obs: 2, action: 2, pred: 4}
+  train:
+    epochs: 3000  # Section 4.1.1 ("evaluate 20 episodes every 200 training epochs"); DP3's 3000 epochs
+    batch_size: 128  # not in the paper: DP3's MetaWorld batch size
+    lr: 1.0e-4
+    betas: [0.95, 0.999]
+    weight_decay: 1.0e-6
+    lr_schedule: cosine
+    warmup_steps: 500  # not in the paper: Diffusion Policy's default
+    grad_clip: 1.0  # not in the paper
+    ema: true  # not in the paper: Diffusion Policy's EMA (power 0.75, max decay 0.9999)
+    eval_every_epochs: 200  # Section 4.1.1
+    checkpoint_every_epochs: 50
+  eval:
+    episodes: 20  # Section 4.1.1
+    workers: 8
+    max_episode_steps: null  # the suite's own cap
+    videos: 2
+  diffusion:
+    train_timesteps: 50
+    inference_timesteps: 20
+    sampler: ddim
+    prediction_type: epsilon
+  policies:
+    dp: {encoder: resnet18, feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
+    dp_depth: {encoder: resnet18, feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
+suites:
+  # Table "Hyperparameters used for MetaWorld, DexArt" (table:hyperparams0).
+  metaworld:
+    image_size: [128, 128]
+    horizons: {obs: 2, action: 2, pred: 4}
+    train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
+    diffusion: {train_timesteps: 50, inference_timesteps: 20, sampler: ddim, prediction_type: epsilon}
+  # Table "Hyperparameters used for Adroit" (table:hyperparams1).
+  adroit:
+    image_size: [84, 84]
+    horizons: {obs: 2, action: 2, pred: 4}
+    train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
+    diffusion: {train_timesteps: 50, inference_timesteps: 20, sampler: ddim, prediction_type: epsilon}
+  # Table "Hyperparameters used for ManiSkill" (table:hyperparams2); demos: Appendix C (1000 rigid).
+  maniskill:
+    demos: 1000
+    image_size: [128, 128]
+    horizons: {obs: 2, action: 8, pred: 16}
+    train: {lr: 1.0e-4, betas: [0.9, 0.95], weight_decay: 1.0e-4, lr_schedule: one_cycle}
+    diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}
+  # Table "Hyperparameters used for RoboTwin" (table:hyperparams3).
+  robotwin:
+    image_size: [180, 320]
+    horizons: {obs: 3, action: 2, pred: 8}
+    train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
+    diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}

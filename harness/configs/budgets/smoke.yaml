@@ -1,0 +1,35 @@
+# Seconds to a few minutes per run, for tests and `harness run --suite smoke`: proves the path, not a result.
+name: smoke
+description: end-to-end check in minutes; success rates mean nothing
+defaults:
+  demo_seed: 0
+  demos: 3
+  image_size: [48, 48]
+  horizons: {obs: 2, action: 2, pred: 4}
+  train:
+    epochs: 4
+    batch_size: 32
+    lr: 3.0e-4
+    betas: [0.95, 0.999]
+    weight_decay: 1.0e-6
+    lr_schedule: cosine
+    warmup_steps: 5
+    grad_clip: 1.0
+    ema: true
+    eval_untrained: true
+    eval_every_epochs: 2
+    checkpoint_every_epochs: 1
+  eval:
+    episodes: 2
+    workers: 1
+    max_episode_steps: 30
+    videos: 1
+  diffusion:
+    train_timesteps: 20
+    inference_timesteps: 4
+    sampler: ddim
+    prediction_type: epsilon
+  policies:
+    dp: {encoder: light, feature_dim: 32, down_dims: [32, 64]}
+    dp_depth: {encoder: light, feature_dim: 32, down_dims: [32, 64]}
+suites: {}

@@ -1,0 +1,177 @@
+"""Closed-loop evaluation of a policy: N episodes on evaluation seeds (disjoint from demo seeds),
+observation history T_o, T_a actions executed from each predicted chunk of T_p.
+
+Episodes run in worker processes (spawned, so each builds its own simulator and GL context after
+the fork); a worker keeps its env and policy between evaluations and loads new weights each time.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness import registry, seeding
+from harness.budgets import RunConfig
+from harness.rollout import run_episode
+
+
+class PolicyActor:
+    """Turns a chunk-predicting policy into a per-step actor for `run_episode`."""
+
+    def __init__(self, policy, obs_horizon: int, action_horizon: int):
+        self.policy = policy
+        self.obs_horizon = obs_horizon
+        self.action_horizon = action_horizon
+        self.history: collections.deque = collections.deque(maxlen=obs_horizon)
+        self.queue: collections.deque = collections.deque()
+
+    def reset(self) -> None:
+        self.history.clear()
+        self.queue.clear()
+        self.policy.reset()
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        import torch
+
+        if not self.history:  # the first frame repeats, as the window sampler pads episode starts
+            self.history.extend([obs] * self.obs_horizon)
+        else:
+            self.history.append(obs)
+        if not self.queue:
+            window = {key: torch.from_numpy(np.stack([o[key] for o in self.history]))[None]
+                      for key in self.policy.obs_keys}
+            chunk = self.policy.predict_action(window)[0].cpu().numpy()
+            start = self.obs_horizon - 1  # the chunk starts at the oldest observed step
+            self.queue.extend(chunk[start:start + self.action_horizon])
+        return self.queue.popleft()
+
+
+@dataclass
+class EvalResult:
+    success_rate: float
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"success_rate": self.success_rate, "episodes": self.episodes}
+
+
+# Worker-process state: env and policy are built once per process and reused.
+_worker: dict[str, Any] = {}
+
+
+def _worker_setup(threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def _build(config: RunConfig, task: str, context, weights_path: str | None, policy=None):
+    suite = registry.get("suites", config.suite)()
+    env = suite.make_env(task, image_size=tuple(config.image_size))
+    if policy is None:
+        import torch
+
+        from harness.policy_factory import build_policy
+
+        policy = build_policy(config, context)
+        policy.load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
+    policy.eval()
+    return env, policy
+
+
+def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int):
+    import imageio
+
+    actor = PolicyActor(policy, config.horizons["obs"], config.horizons["action"])
+    results = []
+    for index, seed in enumerate(seeds):
+        actor.reset()
+        record = ("rgb",) if video_dir and index < videos else ()
+        episode = run_episode(env, actor, seed, record=record, max_steps=config.eval.max_episode_steps)
+        results.append({"seed": seed, "success": episode.success, "length": episode.length})
+        if record:
+            Path(video_dir).mkdir(parents=True, exist_ok=True)
+            path = Path(video_dir) / f"seed_{seed}_{'success' if episode.success else 'fail'}.mp4"
+            imageio.mimwrite(path, episode.frames["rgb"], fps=20, macro_block_size=1)
+    return results
+
+
+def _worker_evaluate(config: RunConfig, task: str, context, weights_path: str, seeds: list[int],
+                     video_dir: str | None, videos: int) -> list[dict[str, Any]]:
+    import torch
+
+    key = (task, config.hash())
+    if _worker.get("key") != key:
+        if "env" in _worker:
+            _worker["env"].close()
+        _worker["env"], _worker["policy"] = _build(config, task, context, weights_path)
+        _worker["key"] = key
+    else:
+        _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
+    return _run_episodes(_worker["env"], _worker["policy"], config, seeds, video_dir, videos)
+
+
+class Evaluator:
+    def __init__(self, config: RunConfig, task: str, context, seed: int, work_dir: Path):
+        self.config = config
+        self.task = task
+        self.context = context
+        self.seed = seed
+        self.work_dir = Path(work_dir)
+        self.workers = max(1, config.eval.workers)
+        self._pool: ProcessPoolExecutor | None = None
+        self._local: tuple[Any, Any] | None = None
+
+    def seeds(self, episodes: int) -> list[int]:
+        return [seeding.eval_episode_seed(self.seed, i) for i in range(episodes)]
+
+    def evaluate(self, policy, episodes: int | None = None, video_dir: Path | None = None) -> EvalResult:
+        """Roll out `policy` (its current weights) on the first `episodes` evaluation seeds."""
+        import torch
+
+        seeds = self.seeds(episodes or self.config.eval.episodes)
+        videos = self.config.eval.videos if video_dir else 0
+        video = str(video_dir) if video_dir else None
+        was_training = policy.training
+        policy.eval()
+        try:
+            if self.workers == 1:
+                if self._local is None:
+                    self._local = _build(self.config, self.task, self.context, None, policy=policy)
+                env, _ = self._local
+                results = _run_episodes(env, policy, self.config, seeds, video, videos)
+            else:
+                weights = self.work_dir / "eval_weights.pt"
+                weights.parent.mkdir(parents=True, exist_ok=True)
+                tmp = weights.with_suffix(".tmp")
+                torch.save(policy.state_dict(), tmp)
+                os.replace(tmp, weights)
+                if self._pool is None:
+                    threads = max(1, (os.cpu_count() or 1) // self.workers)
+                    self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),
+                                                     initializer=_worker_setup, initargs=(threads,))
+                shares = [seeds[i::self.workers] for i in range(self.workers) if seeds[i::self.workers]]
+                futures = [self._pool.submit(_worker_evaluate, self.config, self.task, self.context, str(weights),
+                                             share, video if i == 0 else None, videos)
+                           for i, share in enumerate(shares)]
+                by_seed = {r["seed"]: r for f in futures for r in f.result()}
+                results = [by_seed[s] for s in seeds]
+        finally:
+            policy.train(was_training)
+        rate = float(np.mean([r["success"] for r in results]))
+        return EvalResult(rate, results)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+            self._pool = None
+        if self._local is not None:
+            self._local[0].close()
+            self._local = None

@@ -1,0 +1,36 @@
+"""The paper's top-k protocol (Section 4.1.1), as pure functions.
+
+Per seed: on MetaWorld, Adroit and DexArt the success rate is the mean of the 5 highest evaluation
+success rates over training; elsewhere the single highest. Across seeds: mean and (population)
+standard deviation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+TOP_K = {"metaworld": 5, "adroit": 5, "dexart": 5}
+
+
+def top_k_for_suite(suite: str) -> int:
+    return TOP_K.get(suite, 1)
+
+
+def top_k_success(evaluations: Sequence[float], k: int) -> float:
+    """Mean of the k highest values; with fewer than k evaluations, the mean of all of them."""
+    if k < 1:
+        raise ValueError(f"k must be at least 1, got {k}")
+    if len(evaluations) == 0:
+        raise ValueError("no evaluations")
+    ordered = np.sort(np.asarray(evaluations, dtype=np.float64))[::-1]
+    return float(ordered[:k].mean())
+
+
+def across_seeds(per_seed: Sequence[float]) -> tuple[float, float]:
+    """(mean, std) over seeds; std is 0 for a single seed (numpy's ddof=0, as DP3's scripts report)."""
+    values = np.asarray(per_seed, dtype=np.float64)
+    if values.size == 0:
+        raise ValueError("no seeds")
+    return float(values.mean()), float(values.std())

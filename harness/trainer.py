@@ -1,0 +1,228 @@
+"""The one trainer every policy uses: AdamW, warm-up + cosine / one-cycle LR, EMA, gradient
+clipping, evaluation every E epochs, an atomic `latest` checkpoint, resume, tqdm and JSONL logs.
+
+The checkpoint is the source of truth: it holds the weights, optimiser, scheduler, EMA, RNG states
+and the training and evaluation histories. `eval.jsonl` and `train.jsonl` are rewritten from it,
+so a crash between an evaluation and its checkpoint redoes only unfinished work, never a finished
+evaluation twice.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+from tqdm import tqdm
+
+from harness.budgets import TrainConfig
+from harness.errors import HarnessError
+from harness.results_store import write_jsonl_atomic
+from harness.sampler import WindowSampler
+
+
+class WindowDataset(Dataset):
+    def __init__(self, sampler: WindowSampler):
+        self.sampler = sampler
+
+    def __len__(self) -> int:
+        return len(self.sampler)
+
+    def __getitem__(self, index: int) -> dict[str, np.ndarray]:
+        return self.sampler[index]
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def make_optimizer(policy: torch.nn.Module, config: TrainConfig, total_steps: int):
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=config.lr, betas=tuple(config.betas),
+                                  weight_decay=config.weight_decay)
+    if config.lr_schedule == "one_cycle":
+        scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=config.lr, total_steps=total_steps)
+    elif config.lr_schedule in ("cosine", "constant"):
+        from diffusers.optimization import get_scheduler
+
+        name = "cosine" if config.lr_schedule == "cosine" else "constant_with_warmup"
+        scheduler = get_scheduler(name, optimizer, num_warmup_steps=config.warmup_steps,
+                                  num_training_steps=total_steps)
+    else:
+        raise HarnessError(f"unknown lr_schedule {config.lr_schedule!r}; known: cosine, one_cycle, constant")
+    return optimizer, scheduler
+
+
+@dataclass
+class TrainState:
+    epoch: int = 0  # epochs completed
+    step: int = 0
+    train_history: list[dict[str, Any]] | None = None
+    eval_history: list[dict[str, Any]] | None = None
+
+
+EvaluateFn = Callable[[torch.nn.Module, int], dict[str, Any]]
+
+
+class Trainer:
+    def __init__(self, policy, sampler: WindowSampler, config: TrainConfig, run_dir, seed: int,
+                 evaluate: EvaluateFn | None = None, progress: bool = True,
+                 on_epoch_end: Callable[[int], None] | None = None):
+        self.policy = policy
+        self.config = config
+        self.run_dir = run_dir
+        self.seed = seed
+        self.evaluate = evaluate
+        self.progress = progress
+        self.on_epoch_end = on_epoch_end
+        seed_everything(seed)
+        self.loader = DataLoader(WindowDataset(sampler), batch_size=config.batch_size, shuffle=True, drop_last=False,
+                                 num_workers=config.num_workers, generator=torch.Generator().manual_seed(seed),
+                                 persistent_workers=config.num_workers > 0)
+        self.steps_per_epoch = len(self.loader)
+        self.total_steps = max(1, config.epochs * self.steps_per_epoch)
+        self.optimizer, self.scheduler = make_optimizer(policy, config, self.total_steps)
+        self.ema_policy = copy.deepcopy(policy).requires_grad_(False) if config.ema else None
+        self.ema = None
+        if config.ema:
+            from diffusers.training_utils import EMAModel
+
+            self.ema = EMAModel(policy.parameters(), decay=config.ema_max_decay, use_ema_warmup=True,
+                                power=config.ema_power)
+        self.state = TrainState(train_history=[], eval_history=[])
+        self.data_wait_seconds = 0.0
+        self.step_seconds = 0.0
+        self._tensorboard = self._open_tensorboard()
+
+    def _open_tensorboard(self):
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            return None
+        return SummaryWriter(str(self.run_dir.path / "tensorboard"))
+
+    def eval_policy(self) -> torch.nn.Module:
+        """The weights evaluated and shipped: the EMA average when EMA is on."""
+        if self.ema is None:
+            return self.policy
+        self.ema.copy_to(self.ema_policy.parameters())
+        return self.ema_policy
+
+    # --- checkpointing -------------------------------------------------------------------------
+    def save(self) -> None:
+        path = self.run_dir.checkpoint
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "epoch": self.state.epoch, "step": self.state.step,
+            "policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(), "ema": self.ema.state_dict() if self.ema else None,
+            "train_history": self.state.train_history, "eval_history": self.state.eval_history,
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                    "loader": self.loader.generator.get_state()},
+        }
+        tmp = path.with_name(f".{path.name}.tmp")
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+        write_jsonl_atomic(self.run_dir.eval_log, self.state.eval_history)
+        write_jsonl_atomic(self.run_dir.train_log, self.state.train_history)
+
+    def load(self) -> bool:
+        path = self.run_dir.checkpoint
+        if not path.exists():
+            return False
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=False)
+            self.policy.load_state_dict(payload["policy"])
+        except Exception as exc:
+            raise HarnessError(f"checkpoint {path} is unreadable ({exc.__class__.__name__}); "
+                               "remove it to start the run again") from exc
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.scheduler.load_state_dict(payload["scheduler"])
+        if self.ema is not None and payload["ema"] is not None:
+            self.ema.load_state_dict(payload["ema"])
+        torch.set_rng_state(payload["rng"]["torch"])
+        np.random.set_state(payload["rng"]["numpy"])
+        random.setstate(payload["rng"]["python"])
+        self.loader.generator.set_state(payload["rng"]["loader"])
+        self.state = TrainState(payload["epoch"], payload["step"], payload["train_history"],
+                                payload["eval_history"])
+        return True
+
+    # --- the loop -----------------------------------------------------------------------------
+    def _train_epoch(self, bar) -> dict[str, float]:
+        self.policy.train()
+        sums: dict[str, float] = {}
+        waited = time.perf_counter()
+        for batch in self.loader:
+            started = time.perf_counter()
+            self.data_wait_seconds += started - waited
+            loss, metrics = self.policy.compute_loss(batch)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.config.grad_clip)
+            self.optimizer.step()
+            self.scheduler.step()
+            if self.ema is not None:
+                self.ema.step(self.policy.parameters())
+            self.state.step += 1
+            metrics = {**metrics, "grad_norm": float(grad_norm)}
+            for key, value in metrics.items():
+                sums[key] = sums.get(key, 0.0) + value
+            bar.update(1)
+            bar.set_postfix(loss=f"{metrics['loss']:.4f}")
+            waited = time.perf_counter()
+            self.step_seconds += waited - started
+        return {key: value / max(1, self.steps_per_epoch) for key, value in sums.items()}
+
+    def _is_eval_epoch(self, epoch: int) -> bool:
+        return epoch % self.config.eval_every_epochs == 0 or epoch == self.config.epochs
+
+    def _evaluate(self, epoch: int, bar, note: str = "") -> None:
+        result = self.evaluate(self.eval_policy(), epoch)
+        self.state.eval_history.append({"epoch": epoch, "step": self.state.step, **result})
+        bar.write(f"epoch {epoch}: success {100 * result['success_rate']:.0f}% "
+                  f"({len(result['episodes'])} episodes){note}")
+        if self._tensorboard is not None:
+            self._tensorboard.add_scalar("eval/success_rate", result["success_rate"], self.state.step)
+        self.save()  # an evaluation is never lost once done
+
+    def fit(self) -> TrainState:
+        resumed = self.load()
+        done_epochs = {row["epoch"] for row in self.state.eval_history}
+        with tqdm(total=self.total_steps, initial=self.state.step, desc="train", unit="step",
+                  disable=not self.progress) as bar:
+            if resumed:
+                bar.write(f"resumed from {self.run_dir.checkpoint} at epoch {self.state.epoch}")
+            if self.evaluate is not None and self.config.eval_untrained and 0 not in done_epochs:
+                self._evaluate(0, bar)
+            for epoch in range(self.state.epoch + 1, self.config.epochs + 1):
+                started = time.perf_counter()
+                metrics = self._train_epoch(bar)
+                row = {"epoch": epoch, "step": self.state.step, "lr": self.scheduler.get_last_lr()[0],
+                       "seconds": time.perf_counter() - started, **metrics}
+                self.state.train_history.append(row)
+                if self._tensorboard is not None:
+                    for key, value in row.items():
+                        self._tensorboard.add_scalar(f"train/{key}", value, self.state.step)
+                self.state.epoch = epoch
+                if self.evaluate is not None and self._is_eval_epoch(epoch) and epoch not in done_epochs:
+                    self._evaluate(epoch, bar, f", loss {metrics['loss']:.4f}")
+                elif epoch % self.config.checkpoint_every_epochs == 0 or epoch == self.config.epochs:
+                    self.save()
+                if self.on_epoch_end is not None:
+                    self.on_epoch_end(epoch)
+        if self._tensorboard is not None:
+            self._tensorboard.close()
+        return self.state
+
+    def data_wait_share(self) -> float:
+        total = self.data_wait_seconds + self.step_seconds
+        return self.data_wait_seconds / total if total else 0.0

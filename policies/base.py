@@ -1,0 +1,73 @@
+"""The interface every policy implements. Policies are pure models: they see tensors, never
+simulators or files; the harness builds them from a config dataclass and a `PolicyContext`."""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from policies.common.diffusion import DiffusionConfig
+
+
+@dataclass(frozen=True)
+class PolicyContext:
+    """What the data and the budget fix for every policy."""
+
+    action_dim: int
+    proprio_dim: int
+    image_size: tuple[int, int]  # (height, width) of stored frames
+    obs_horizon: int  # T_o
+    action_horizon: int  # T_a
+    pred_horizon: int  # T_p
+    depth_range_m: tuple[float, float]  # workspace depth range of the suite
+    diffusion: DiffusionConfig
+
+
+def build_config(config_class: type, values: dict[str, Any]):
+    """A config dataclass from a plain mapping; unknown keys are an error, lists become tuples."""
+    fields = {f.name: f for f in dataclasses.fields(config_class)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown {config_class.__name__} option(s): {', '.join(unknown)}; "
+                         f"known: {', '.join(fields)}")
+    return config_class(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+class Policy(nn.Module, abc.ABC):
+    config_class: ClassVar[type]
+    # Low-dimensional keys min-max normalised from dataset statistics.
+    normalized_keys: ClassVar[tuple[str, ...]] = ("action", "proprio")
+
+    def __init__(self, config, context: PolicyContext):
+        super().__init__()
+        self.config = config
+        self.context = context
+
+    @property
+    @abc.abstractmethod
+    def obs_keys(self) -> tuple[str, ...]:
+        """Observation keys the policy reads (subset of rgb, depth, proprio, point_cloud...)."""
+
+    @abc.abstractmethod
+    def fit_normalizer(self, stats: dict[str, dict[str, np.ndarray]]) -> None:
+        """Set normalisation from dataset statistics (before training; saved in the state dict)."""
+
+    @abc.abstractmethod
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """batch: obs keys (B, T_o, ...) and action (B, T_p, A) -> (loss, metrics to log)."""
+
+    @abc.abstractmethod
+    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """obs keys (B, T_o, ...) -> actions (B, T_p, A) in environment units."""
+
+    def reset(self) -> None:  # noqa: B027 - stateless by default
+        """Called at the start of every evaluation episode."""
+
+    def metric_names(self) -> tuple[str, ...]:
+        return ("loss",)

@@ -1,0 +1,1 @@
+"""Parts every diffusion policy shares: U-Net, noise schedulers, normaliser, image encoders."""

@@ -1,0 +1,82 @@
+"""`harness run --suite smoke` end to end on the real simulator: demos, training, evaluation,
+results store, report; a re-run skips; a corrupt dataset fails clearly and loses nothing."""
+
+import json
+import shutil
+
+import pytest
+
+from harness.cli import main
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("smoke")
+    rc = main(["run", "--suite", "smoke", "--policies", "dp,dp_depth", "--out", str(root / "runs"),
+               "--data", str(root / "data"), "--quiet"])
+    return rc, root
+
+
+def test_run_writes_complete_records(smoke_run):
+    rc, root = smoke_run
+    assert rc == 0
+    for policy in ("dp", "dp_depth"):
+        run = root / "runs" / "smoke" / "button-press-topdown" / policy / "smoke" / "seed_0"
+        record = json.loads((run / "run.json").read_text())
+        assert record["status"] == "complete"
+        for key in ("code_sha", "packages", "dataset", "seed", "budget", "config", "config_hash", "timings",
+                    "simulator_versions"):
+            assert key in record, key
+        assert len(record["dataset"]["content_hash"]) == 64
+        assert record["packages"]["torch"].startswith("2.13")
+        assert [e["epoch"] for e in record["evaluations"]] == [0, 2, 4]
+        evals = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
+        seeds = [e["seed"] for e in evals[0]["episodes"]]
+        assert seeds == [1_000_000_000, 1_000_000_001]  # evaluation seed range, same at every evaluation
+        assert all([e["seed"] for e in row["episodes"]] == seeds for row in evals)
+        assert list((run / "videos").glob("*.mp4"))
+        assert (run / "checkpoints" / "policy.pt").exists()
+    report = root / "runs" / "report"
+    for name in ("results_long.csv", "per_task_smoke.tex", "per_task_smoke.md", "summary.tex",
+                 "learning_curves_smoke.png"):
+        assert (report / name).exists(), name
+    tex = (report / "per_task_smoke.tex").read_text()
+    assert r"\toprule" in tex and r"\bfseries" in tex and "top-k" in tex
+    long = (report / "results_long.csv").read_text().splitlines()
+    assert long[0].startswith("suite,group,task,policy,budget,method,source,success_mean,success_std,n_seeds")
+
+
+def test_rerun_skips_completed_runs(smoke_run, capsys):
+    _, root = smoke_run
+    record_path = root / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0" / "run.json"
+    before = record_path.read_text()
+    assert main(["run", "--suite", "smoke", "--policies", "dp", "--out", str(root / "runs"),
+                 "--data", str(root / "data"), "--quiet"]) == 0
+    assert "skip" in capsys.readouterr().out
+    assert record_path.read_text() == before
+
+
+def test_corrupt_dataset_is_a_clear_error_and_nothing_is_lost(smoke_run, tmp_path, capsys):
+    _, root = smoke_run
+    data = tmp_path / "data"
+    shutil.copytree(root / "data", data)
+    dataset = next(data.rglob("*.zarr"))
+    shutil.rmtree(dataset / "meta" / "episode_ends")
+    files_before = sorted(p.relative_to(data) for p in data.rglob("*"))
+    rc = main(["train", "--suite", "smoke", "--task", "button-press-topdown", "--policy", "dp", "--budget", "smoke",
+               "--out", str(tmp_path / "runs"), "--data", str(data), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "corrupt" in err[0] and str(dataset) in err[0]
+    assert sorted(p.relative_to(data) for p in data.rglob("*")) == files_before
+
+
+def test_unknown_policy_and_budget_fail_before_any_work(tmp_path, capsys):
+    assert main(["run", "--suite", "smoke", "--policies", "nope", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown policy 'nope'" in err[0]
+    assert main(["run", "--suite", "smoke", "--budget", "huge", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown budget 'huge'" in err[0]
+    assert not (tmp_path / "r").exists()

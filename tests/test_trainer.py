@@ -1,0 +1,90 @@
+"""Trainer: resume after a crash from `latest`, never redoing a finished evaluation."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from harness.budgets import resolve  # noqa: E402
+from harness.demo_store import DemoDataset, DemoWriter  # noqa: E402
+from harness.policy_factory import build_policy, policy_context  # noqa: E402
+from harness.results_store import RunDir, read_jsonl  # noqa: E402
+from harness.sampler import WindowSampler, WindowSpec, compute_stats  # noqa: E402
+from harness.trainer import Trainer  # noqa: E402
+
+
+class Crash(Exception):
+    pass
+
+
+@pytest.fixture()
+def setup(tmp_path):
+    config = resolve("smoke", "metaworld", "dp")
+    config = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=5, eval_every_epochs=2,
+                                                                   checkpoint_every_epochs=1, batch_size=16))
+    h, w = config.image_size
+    rng = np.random.default_rng(0)
+    with DemoWriter(tmp_path / "d.zarr", {}) as writer:
+        for episode in range(3):
+            n = 12
+            writer.add_episode({"rgb": rng.integers(0, 255, (n, h, w, 3), dtype=np.uint8),
+                                "depth": 1 + rng.random((n, h, w), dtype=np.float32),
+                                "proprio": rng.random((n, 4), dtype=np.float32),
+                                "action": rng.random((n, 4), dtype=np.float32)}, seed=episode)
+        writer.commit()
+    dataset = DemoDataset(tmp_path / "d.zarr")
+    context = policy_context(config, 4, 4, (1.0, 2.2))
+
+    def make_trainer(evaluate, on_epoch_end=None):
+        torch.manual_seed(0)
+        policy = build_policy(config, context)
+        policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
+        sampler = WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys)
+        return Trainer(policy, sampler, config.train, RunDir(tmp_path / "runs", "s", "t", "dp", "smoke", 0), seed=0,
+                       evaluate=evaluate, progress=False, on_epoch_end=on_epoch_end)
+
+    return make_trainer, tmp_path
+
+
+def test_resume_continues_from_latest_and_keeps_finished_evaluations(setup):
+    make_trainer, tmp_path = setup
+    calls = []
+
+    def evaluate(policy, epoch):
+        calls.append(epoch)
+        return {"success_rate": epoch / 10, "episodes": []}
+
+    def crash_after_three(epoch):
+        if epoch == 3:
+            raise Crash()
+
+    with pytest.raises(Crash):
+        make_trainer(evaluate, crash_after_three).fit()
+    assert calls == [0, 2]
+    run_dir = RunDir(tmp_path / "runs", "s", "t", "dp", "smoke", 0)
+    assert [row["epoch"] for row in read_jsonl(run_dir.eval_log)] == [0, 2]
+    weights_at_crash = torch.load(run_dir.checkpoint, weights_only=False)["policy"]
+
+    resumed = make_trainer(evaluate)
+    assert resumed.load() and resumed.state.epoch == 3
+    for key, value in resumed.policy.state_dict().items():
+        torch.testing.assert_close(value, weights_at_crash[key])
+    state = resumed.fit()
+    assert calls == [0, 2, 4, 5]  # 0 and 2 were not redone; 5 is the final epoch
+    assert [row["epoch"] for row in state.train_history] == [1, 2, 3, 4, 5]
+    assert [row["epoch"] for row in read_jsonl(run_dir.eval_log)] == [0, 2, 4, 5]
+    assert state.step == 5 * resumed.steps_per_epoch
+
+
+def test_unreadable_checkpoint_is_a_clear_error(setup):
+    from harness.errors import HarnessError
+
+    make_trainer, tmp_path = setup
+    run_dir = RunDir(tmp_path / "runs", "s", "t", "dp", "smoke", 0)
+    run_dir.checkpoint.parent.mkdir(parents=True)
+    run_dir.checkpoint.write_bytes(b"garbage")
+    with pytest.raises(HarnessError, match="unreadable"):
+        make_trainer(None).fit()
+    assert run_dir.checkpoint.read_bytes() == b"garbage"  # nothing overwritten
