@@ -119,10 +119,13 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
     return raw
 
 
-def resolve(budget: str | dict[str, Any], suite: str, policy: str) -> RunConfig:
+def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | None = None) -> RunConfig:
+    """defaults <- suites[suite] <- suites[suite].groups[group]; then the policy's options."""
     raw = load_budget(budget) if isinstance(budget, str) else budget
     source = raw["_source"]
-    merged = _merge(raw["defaults"], (raw.get("suites") or {}).get(suite, {}))
+    suite_block = dict((raw.get("suites") or {}).get(suite, {}))
+    group_block = (suite_block.pop("groups", None) or {}).get(group, {})
+    merged = _merge(_merge(raw["defaults"], suite_block), group_block)
     policy_options = (merged.pop("policies", None) or {}).get(policy, {})
     try:
         train = _typed(TrainConfig, merged.pop("train"), f"{source}: train")

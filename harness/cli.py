@@ -109,7 +109,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     suite = _suite(args.suite)
     _policies(args.policy)
-    config = resolve(args.budget, suite.name, args.policy)
+    config = resolve(args.budget, suite.name, args.policy, suite.group_of(suite.check_task(args.task)))
     run_one(suite, args.task, config, args.seed, Path(args.out), Path(args.data), progress=not args.quiet)
     return 0
 
@@ -130,12 +130,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             for policy in policies for seed in seeds]
     print(f"{len(plan)} runs: suites {','.join(s.name for s in suites)}; policies {','.join(policies)}; "
           f"seeds {seeds}; budget {budget}; results in {args.out}")
-    configs = {(suite.name, policy): resolve(budget, suite.name, policy) for suite in suites for policy in policies}
+    configs = {(suite.name, policy, group): resolve(budget, suite.name, policy, group)
+               for suite, task, policy, _ in plan for group in [suite.group_of(task)]}
     failures = 0
     for suite, task, policy, seed in plan:
         try:
-            run_one(suite, task, configs[suite.name, policy], seed, Path(args.out), Path(args.data),
-                    progress=not args.quiet)
+            config = configs[suite.name, policy, suite.group_of(task)]
+            run_one(suite, task, config, seed, Path(args.out), Path(args.data), progress=not args.quiet)
         except HarnessError as exc:
             if not args.keep_going:
                 raise

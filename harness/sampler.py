@@ -82,10 +82,23 @@ def split_episodes(n_episodes: int, val_fraction: float, seed: int) -> tuple[lis
     return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
 
 
-def compute_stats(dataset: DemoDataset, keys: tuple[str, ...]) -> dict[str, dict[str, np.ndarray]]:
-    """Per-dimension min/max/mean/std of low-dimensional keys over all frames."""
+IMAGE_STAT_FRAMES = 200
+IMAGE_STAT_SAMPLE = 200_000
+
+
+def compute_stats(dataset: DemoDataset, keys: tuple[str, ...], seed: int = 0) -> dict[str, dict[str, np.ndarray]]:
+    """Per-dimension min/max/mean/std of low-dimensional keys over all frames. Image keys (depth)
+    get scalar statistics over up to 200 evenly spaced frames and a random `sample` of pixel values
+    (for data-driven layerings such as H3DP's GMM variant)."""
     stats = {}
     for key in keys:
+        if dataset.arrays[key].ndim > 2:
+            frames = np.linspace(0, dataset.n_frames - 1, min(IMAGE_STAT_FRAMES, dataset.n_frames)).astype(int)
+            pixels = np.concatenate([dataset.read(key, int(i), int(i) + 1).ravel() for i in frames])
+            rng = np.random.default_rng(seed)
+            stats[key] = {"min": pixels.min(), "max": pixels.max(), "mean": pixels.mean(), "std": pixels.std(),
+                          "sample": rng.choice(pixels, min(IMAGE_STAT_SAMPLE, pixels.size), replace=False)}
+            continue
         values = dataset.read(key, 0, dataset.n_frames).astype(np.float64)
         values = values.reshape(len(values), -1)
         stats[key] = {"min": values.min(0), "max": values.max(0), "mean": values.mean(0),

@@ -164,6 +164,7 @@ class Trainer:
         for batch in self.loader:
             started = time.perf_counter()
             self.data_wait_seconds += started - waited
+            self.policy.set_training_progress(self.state.step / self.total_steps)
             loss, metrics = self.policy.compute_loss(batch)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()

@@ -30,13 +30,17 @@ class PolicyContext:
 
 
 def build_config(config_class: type, values: dict[str, Any]):
-    """A config dataclass from a plain mapping; unknown keys are an error, lists become tuples."""
+    """A config dataclass from a plain mapping; unknown keys are an error, (nested) lists become tuples."""
     fields = {f.name: f for f in dataclasses.fields(config_class)}
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise ValueError(f"unknown {config_class.__name__} option(s): {', '.join(unknown)}; "
                          f"known: {', '.join(fields)}")
-    return config_class(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    return config_class(**{k: _tuples(v) for k, v in values.items()})
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value
 
 
 class Policy(nn.Module, abc.ABC):
@@ -65,6 +69,9 @@ class Policy(nn.Module, abc.ABC):
     @abc.abstractmethod
     def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """obs keys (B, T_o, ...) -> actions (B, T_p, A) in environment units."""
+
+    def set_training_progress(self, fraction: float) -> None:  # noqa: B027 - most policies ignore it
+        """Called by the trainer before each step with step / total_steps (e.g. for schedules)."""
 
     def reset(self) -> None:  # noqa: B027 - stateless by default
         """Called at the start of every evaluation episode."""

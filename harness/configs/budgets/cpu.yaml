@@ -33,4 +33,7 @@ defaults:
   policies:
     dp: {encoder: light, feature_dim: 64, down_dims: [64, 128]}
     dp_depth: {encoder: light, feature_dim: 64, down_dims: [64, 128]}
+    # Paper structure (N=3, K=4 scales, boundaries {0,.4,.6,.8,1}); small widths for the CPU.
+    h3dp: {n_layers: 3, encoder_widths: [8, 16, 32], channels: 32, codebook_size: 128, cond_dim: 128,
+           down_dims: [64, 128]}
 suites: {}

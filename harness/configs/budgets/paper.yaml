@@ -34,6 +34,11 @@ defaults:
   policies:
     dp: {encoder: resnet18, feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
     dp_depth: {encoder: resnet18, feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
+    # H3DP: K = 4 scales and stage boundaries {0, .4, .6, .8, 1} on every benchmark (Appendix A);
+    # N = 3 except Adroit and Meta-World Hard/Hard++ (N = 4, Appendix A text). Same U-Net as DP.
+    h3dp: {n_layers: 3, scales: [[1, 1], [3, 3], [5, 5], [7, 7]], stage_boundaries: [0.0, 0.4, 0.6, 0.8, 1.0],
+           channels: 32, encoder_widths: [16, 32, 64], codebook_size: 512, cond_dim: 256,
+           down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
 suites:
   # Table "Hyperparameters used for MetaWorld, DexArt" (table:hyperparams0).
   metaworld:
@@ -41,12 +46,16 @@ suites:
     horizons: {obs: 2, action: 2, pred: 4}
     train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
     diffusion: {train_timesteps: 50, inference_timesteps: 20, sampler: ddim, prediction_type: epsilon}
-  # Table "Hyperparameters used for Adroit" (table:hyperparams1).
+    groups:
+      hard: {policies: {h3dp: {n_layers: 4}}}
+      hard++: {policies: {h3dp: {n_layers: 4}}}
+  # Table "Hyperparameters used for Adroit" (table:hyperparams1); N = 4 (Appendix A text).
   adroit:
     image_size: [84, 84]
     horizons: {obs: 2, action: 2, pred: 4}
     train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
     diffusion: {train_timesteps: 50, inference_timesteps: 20, sampler: ddim, prediction_type: epsilon}
+    policies: {h3dp: {n_layers: 4, scales: [[1, 1], [3, 3], [5, 5], [6, 6]]}}
   # Table "Hyperparameters used for ManiSkill" (table:hyperparams2); demos: Appendix C (1000 rigid).
   maniskill:
     demos: 1000
@@ -54,9 +63,11 @@ suites:
     horizons: {obs: 2, action: 8, pred: 16}
     train: {lr: 1.0e-4, betas: [0.9, 0.95], weight_decay: 1.0e-4, lr_schedule: one_cycle}
     diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}
+    policies: {h3dp: {scales: [[1, 1], [3, 3], [5, 5], [7, 7]]}}
   # Table "Hyperparameters used for RoboTwin" (table:hyperparams3).
   robotwin:
     image_size: [180, 320]
     horizons: {obs: 3, action: 2, pred: 8}
     train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
     diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}
+    policies: {h3dp: {scales: [[1, 3], [3, 5], [5, 7], [5, 9]]}}

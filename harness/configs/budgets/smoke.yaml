@@ -32,4 +32,5 @@ defaults:
   policies:
     dp: {encoder: light, feature_dim: 32, down_dims: [32, 64]}
     dp_depth: {encoder: light, feature_dim: 32, down_dims: [32, 64]}
+    h3dp: {encoder_widths: [8, 16], channels: 16, codebook_size: 32, cond_dim: 32, down_dims: [32, 64]}
 suites: {}

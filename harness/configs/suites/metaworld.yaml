@@ -13,8 +13,10 @@ shadows: false
 # Pixels farther than this (the far plane behind open sky) read as 0 = "no return", as on a real sensor.
 max_valid_depth_m: 10.0
 # Fixed workspace depth range for depth-aware layering (docs/design-choices.md, "d_min/d_max"):
-# from corner2 the robot, table and objects lie at 1.1-2.0 m; the floor and walls lie beyond.
-depth_range_m: [1.0, 2.2]
+# from corner2 the gripper lies at 1.7-1.8 m and task objects/goals at 1.5-2.0 m; with [1.4, 2.6]
+# and N=3 the layers are <1.52 m (robot base), 1.52-1.76 (arm), 1.76-2.12 (workspace) and the far
+# layer (floor, walls, no return), which Algorithm 1 does not encode.
+depth_range_m: [1.4, 2.6]
 cameras:
   # corner2 is mounted upside down in Meta-World's XML; rotate 180 degrees so frames are upright.
   corner2: {rotate_180: true}

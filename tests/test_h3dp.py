@@ -1,0 +1,200 @@
+"""H3DP maths pinned: layering (Eq. 1), partition, quantisation (Eq. 2), the residual multi-scale
+loop (Algorithm 1), stage assignment (Section 3.3), gradient flow, and learning on a fixed batch."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from harness.budgets import resolve  # noqa: E402
+from harness.policy_factory import build_policy, policy_context  # noqa: E402
+from policies.h3dp.configuration_h3dp import H3DPConfig  # noqa: E402
+from policies.h3dp.layering import depth_layer_index, gmm_layer_index, gmm_layer_table, lid_boundaries, partition  # noqa: E402
+from policies.h3dp.modeling_h3dp import stage_index  # noqa: E402
+from policies.h3dp.multiscale import MultiScaleQuantizer  # noqa: E402
+
+
+def test_lid_boundaries_for_three_layers():
+    np.testing.assert_allclose(lid_boundaries(3), [0.1, 0.3, 0.6])
+    depth = torch.tensor([0.0001, 0.0999, 0.1, 0.1001, 0.2999, 0.3, 0.3001, 0.5999, 0.6, 0.6001, 0.99, 1.0],
+                         dtype=torch.float64)
+    got = depth_layer_index(depth, 3, 0.0, 1.0, eps=0.0).tolist()
+    assert got == [0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3, 3]
+
+
+def test_lid_in_metres_out_of_range_and_invalid_depth():
+    d_min, d_max = 1.4, 2.6
+    depth = torch.tensor([1.0, 1.45, 1.6, 1.9, 2.3, 3.5, 0.0])
+    assert depth_layer_index(depth, 3, d_min, d_max).tolist() == [0, 0, 1, 2, 3, 3, 3]
+    # Linear-increasing bins: for N=4 the boundaries are m(m+1)/30.
+    np.testing.assert_allclose(lid_boundaries(4), [2 / 30, 6 / 30, 12 / 30, 20 / 30])
+
+
+def test_masks_partition_the_image():
+    torch.manual_seed(0)
+    rgbd = torch.rand(2, 4, 8, 8) + 0.1
+    depth = torch.rand(2, 8, 8) * 2
+    depth[0, 0, :4] = 0.0  # no return
+    index = depth_layer_index(depth, 3, 0.2, 1.8)
+    layers = partition(rgbd, index, 3)
+    assert layers.shape == (2, 4, 4, 8, 8)
+    torch.testing.assert_close(layers.sum(1), rgbd)  # every pixel in exactly one layer
+    occupied = (layers.abs().sum(2) > 0).long()
+    assert (occupied.sum(1) == 1).all()
+    assert (occupied[0, 3, 0, :4] == 1).all()  # invalid depth -> far layer N
+
+
+def test_gmm_layering_orders_components_by_depth():
+    rng = np.random.default_rng(0)
+    sample = np.concatenate([rng.normal(1.5, 0.02, 5000), rng.normal(1.9, 0.02, 5000), rng.normal(2.4, 0.05, 5000)])
+    table = torch.from_numpy(gmm_layer_table(sample, 2, 1.4, 2.6))
+    index = gmm_layer_index(torch.tensor([1.5, 1.9, 2.4, 0.0]), table, 1.4, 2.6)
+    assert index.tolist() == [0, 1, 2, 2]
+
+
+def test_quantisation_picks_the_l2_nearest_code():
+    torch.manual_seed(0)
+    quantizer = MultiScaleQuantizer(2, 8, 16, ((3, 3),), beta=0.25)
+    x = torch.randn(3, 2, 8, 3, 3)
+    codes, index = quantizer.quantize(x)
+    for m in range(2):
+        vectors = x[:, m].permute(0, 2, 3, 1).reshape(-1, 8)
+        brute = ((vectors[:, None] - quantizer.codebooks[m][None]) ** 2).sum(-1).argmin(-1)
+        assert torch.equal(index[:, m].reshape(-1), brute)
+        torch.testing.assert_close(codes[:, m].permute(0, 2, 3, 1).reshape(-1, 8), quantizer.codebooks[m][brute])
+
+
+def test_residual_loop_reconstructs_features_as_scales_grow():
+    torch.manual_seed(0)
+    scales = ((1, 1), (3, 3), (5, 5), (7, 7))
+    quantizer = MultiScaleQuantizer(2, 8, 64, scales, beta=0.25)
+    # Smooth features (coarse structure plus detail), as a conv encoder produces.
+    base = torch.randn(16, 2, 8, 1, 1) + 0.5 * torch.nn.functional.interpolate(
+        torch.randn(32, 8, 3, 3), size=(7, 7), mode="bilinear").view(16, 2, 8, 7, 7)
+    features = base + 0.1 * torch.randn(16, 2, 8, 7, 7)
+    optimizer = torch.optim.Adam(quantizer.parameters(), lr=1e-2)
+    for _ in range(150):
+        _, loss, _ = quantizer(features)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        outputs, _, usage = quantizer(features)
+    errors = [float(((f_hat - features) ** 2).mean() / (features ** 2).mean()) for f_hat in outputs]
+    assert all(a > b for a, b in zip(errors, errors[1:], strict=False)), errors
+    assert errors[-1] < 0.5 * errors[0], errors
+    assert usage["perplexity_scale4"] > 1.0
+
+
+def test_stage_of_every_timestep_matches_the_boundaries():
+    steps = torch.arange(50)  # diffusers' 0-based timesteps; paper t = step + 1
+    stage = stage_index(steps, 50, (0.0, 0.4, 0.6, 0.8, 1.0)).tolist()
+    for step, k in zip(range(50), stage, strict=True):
+        t = step + 1
+        expected = 0 if t > 30 else 1 if t > 20 else 2 if t > 10 else 3
+        assert k == expected, (t, k)
+    # With 20 DDIM steps over T=50 the coarse-to-fine schedule visits every stage, coarsest first.
+    from policies.common.diffusion import DiffusionConfig, make_scheduler
+
+    scheduler = make_scheduler(DiffusionConfig(train_timesteps=50, inference_timesteps=20))
+    scheduler.set_timesteps(20)
+    visited = stage_index(scheduler.timesteps, 50, (0.0, 0.4, 0.6, 0.8, 1.0)).tolist()
+    assert visited == sorted(visited) and set(visited) == {0, 1, 2, 3}
+
+
+def make_policy(**options):
+    config = resolve("smoke", "metaworld", "h3dp")
+    config = dataclasses.replace(config, policy_options={**config.policy_options, **options})
+    torch.manual_seed(0)
+    policy = build_policy(config, policy_context(config, 4, 4, (1.4, 2.6)))
+    policy.fit_normalizer({"action": {"min": -np.ones(4), "max": np.ones(4)},
+                           "proprio": {"min": -np.ones(4), "max": np.ones(4)},
+                           "depth": {"sample": np.random.default_rng(0).uniform(1.4, 2.6, 5000)}})
+    h, w = config.image_size
+    batch = {"rgb": torch.randint(0, 255, (8, 2, h, w, 3), dtype=torch.uint8),
+             "depth": 1.4 + 1.2 * torch.rand(8, 2, h, w), "proprio": torch.randn(8, 2, 4),
+             "action": torch.rand(8, 4, 4) * 2 - 1}
+    return policy, batch
+
+
+def test_diffusion_gradient_reaches_the_encoders_through_the_final_scale():
+    policy, batch = make_policy(alpha=0.0)  # no consistency loss: only the diffusion path remains
+    loss, _ = policy.compute_loss(batch)
+    loss.backward()
+    for name, parameter in policy.encoder.named_parameters():
+        assert parameter.grad is not None and parameter.grad.abs().sum() > 0, name
+    refiner = policy.quantizer.refiners[-1].weight
+    assert refiner.grad is not None and refiner.grad.abs().sum() > 0
+
+
+def test_consistency_loss_trains_codebooks():
+    policy, batch = make_policy()
+    _, consistency, _ = policy.encode(batch)
+    consistency.backward()
+    assert policy.quantizer.codebooks.grad.abs().sum() > 0
+
+
+def test_inference_conditions_each_stage_on_its_scale():
+    policy, batch = make_policy()
+    policy.eval()
+    obs = {k: v[:1] for k, v in batch.items() if k != "action"}
+    conds, _, _ = policy.encode(obs)
+    seen = []
+    unet_forward = policy.unet.forward
+
+    def recording_forward(actions, steps, cond):
+        seen.append(next(k for k, c in enumerate(conds) if torch.equal(c, cond)))
+        return unet_forward(actions, steps, cond)
+
+    policy.unet.forward = recording_forward
+    policy.predict_action(obs)
+    expected = stage_index(policy.scheduler.timesteps, policy.context.diffusion.train_timesteps,
+                           policy.config.stage_boundaries).tolist()
+    assert seen == expected and seen[0] == 0 and seen[-1] == len(conds) - 1
+
+
+@pytest.mark.parametrize("options", [{}, {"layering": "gmm"}, {"layering": "none"}, {"multiscale": False},
+                                     {"hierarchical_action": False}, {"n_layers": 1}, {"n_layers": 6},
+                                     {"keep_far_layer": True}, {"depth_range": "per_frame"},
+                                     {"train_condition": "stage"}, {"proprio_mask": True}])
+def test_variants_train_and_act(options):
+    policy, batch = make_policy(**options)
+    loss, metrics = policy.compute_loss(batch)
+    loss.backward()
+    assert torch.isfinite(loss) and "consistency_loss" in metrics
+    policy.eval()
+    actions = policy.predict_action({k: v[:2] for k, v in batch.items() if k != "action"})
+    assert actions.shape == (2, 4, 4) and torch.isfinite(actions).all()
+
+
+def test_a_training_step_reduces_loss_on_a_fixed_batch():
+    policy, batch = make_policy()
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=3e-3)
+
+    def mean_loss():
+        torch.manual_seed(1)
+        return float(np.mean([policy.compute_loss(batch)[0].item() for _ in range(4)]))
+
+    before = mean_loss()
+    for _ in range(60):
+        loss, _ = policy.compute_loss(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert mean_loss() < 0.8 * before
+
+
+def test_visual_encoder_is_small_at_paper_scale():
+    config = resolve("paper", "metaworld", "h3dp", "hard")
+    policy = build_policy(config, policy_context(config, 4, 4, (1.4, 2.6)))
+    assert policy.config.n_layers == 4
+    assert policy.visual_parameters() < 700_000  # the paper: "< 0.7M parameters"
+
+
+def test_bad_options_are_rejected():
+    with pytest.raises(ValueError, match="layering"):
+        H3DPConfig(layering="kmeans")
+    with pytest.raises(ValueError, match="stage_boundaries"):
+        H3DPConfig(stage_boundaries=(0.0, 0.5, 1.0))
