@@ -1,6 +1,9 @@
 """Train-step and inference latency of policies per budget, and the trainer's data-loading share.
 
-    python bench/policy_latency.py [--budgets smoke,cpu,paper] [--policies dp,dp_depth] [--data DATASET.zarr]
+    python bench/policy_latency.py [--budgets smoke,cpu,paper] [--policies dp,dp_depth,h3dp] [--data DATASET.zarr]
+
+Ratios are against the first policy of the list (dp) in the same budget: the same U-Net and
+diffusion settings, so H3DP/DP inference isolates the cost of its visual hierarchy.
 
 Prints numbers (seconds and ratios measured in this one run), never asserts on them.
 """
@@ -94,7 +97,7 @@ def data_wait_share(dataset_path: str, policy_name: str, steps: int) -> tuple[fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--budgets", default="smoke,cpu,paper")
-    parser.add_argument("--policies", default="dp,dp_depth")
+    parser.add_argument("--policies", default="dp,dp_depth,h3dp")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--data", help="an 84x84 demo store, to measure the data-loading share")
     args = parser.parse_args()

@@ -119,14 +119,30 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
     return raw
 
 
+def variants() -> dict[str, dict[str, Any]]:
+    """Named ablation variants (harness/configs/variants.yaml): base policy, label, option overrides."""
+    text = (resources.files("harness") / "configs" / "variants.yaml").read_text()
+    return yaml.safe_load(text) or {}
+
+
+def base_policy(name: str) -> str:
+    """The registered policy behind a policy or variant name."""
+    return variants().get(name, {}).get("policy", name)
+
+
 def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | None = None) -> RunConfig:
-    """defaults <- suites[suite] <- suites[suite].groups[group]; then the policy's options."""
+    """defaults <- suites[suite] <- suites[suite].groups[group]; then the policy's options, and a
+    variant's overrides on top of its base policy's."""
     raw = load_budget(budget) if isinstance(budget, str) else budget
     source = raw["_source"]
     suite_block = dict((raw.get("suites") or {}).get(suite, {}))
     group_block = (suite_block.pop("groups", None) or {}).get(group, {})
     merged = _merge(_merge(raw["defaults"], suite_block), group_block)
-    policy_options = (merged.pop("policies", None) or {}).get(policy, {})
+    variant = variants().get(policy)
+    budget_policies = merged.pop("policies", None) or {}
+    policy_options = budget_policies.get(policy, {})
+    if variant is not None:
+        policy_options = {**budget_policies.get(variant["policy"], {}), **variant.get("options", {})}
     try:
         train = _typed(TrainConfig, merged.pop("train"), f"{source}: train")
         evaluation = _typed(EvalConfig, merged.pop("eval"), f"{source}: eval")

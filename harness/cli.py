@@ -39,6 +39,9 @@ def cmd_list(args: argparse.Namespace) -> int:
             doc = (entry.__doc__ or "").strip().splitlines()
             listing[kind][name] = {"source": registry.entry_point_source(kind, name),
                                    "description": doc[0] if doc else ""}
+    from harness.budgets import variants
+
+    listing["variants"] = variants()
     if args.json:
         print(json.dumps(listing, indent=2))
         return 0
@@ -54,6 +57,9 @@ def cmd_list(args: argparse.Namespace) -> int:
             print("  (none)")
         for name, info in listing[kind].items():
             print(f"  {name:22s} {info['description']}  (from {info['source']})")
+    print("variants (ablations):")
+    for name, info in listing["variants"].items():
+        print(f"  {name:22s} {info['label']}: {info['policy']} with {info['options']}")
     return 0
 
 
@@ -91,9 +97,11 @@ def _suites(spec: str) -> list:
 
 
 def _policies(spec: str) -> list[str]:
+    from harness.budgets import base_policy
+
     names = [p.strip() for p in spec.split(",") if p.strip()]
     for name in names:
-        registry.get("policies", name)  # unknown names fail here, before any work
+        registry.get("policies", base_policy(name))  # unknown names fail here, before any work
     return names
 
 

@@ -22,9 +22,10 @@ def policy_context(config: RunConfig, action_dim: int, proprio_dim: int, depth_r
 
 
 def build_policy(config: RunConfig, context):
+    from harness.budgets import base_policy
     from policies.base import build_config
 
-    policy_class = registry.get("policies", config.policy)
+    policy_class = registry.get("policies", base_policy(config.policy))
     try:
         policy_config = build_config(policy_class.config_class, config.policy_options)
         return policy_class(policy_config, context)

@@ -26,7 +26,10 @@ POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
 def method_label(policy: str, budget: str) -> str:
-    return f"{METHOD_NAMES.get(policy, policy)} [ours, {budget}]"
+    from harness.budgets import variants
+
+    name = METHOD_NAMES.get(policy) or variants().get(policy, {}).get("label", policy)
+    return f"{name} [ours, {budget}]"
 
 
 def load_runs(runs_root: Path) -> pd.DataFrame:

@@ -6,6 +6,7 @@ is skipped, an interrupted one resumes from its `latest` checkpoint, a failed on
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Any
@@ -69,6 +70,7 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
         "status": "running", "suite": suite.name, "task": task, "group": suite.group_of(task),
         "policy": config.policy, "budget": config.budget, "seed": seed, "config": config.to_dict(),
         "config_hash": config_hash, "simulator_versions": suite.versions(), **provenance.environment(),
+        "suite_config": dataclasses.asdict(suite.config),
         "dataset": {"path": str(dataset.path), "content_hash": dataset.content_hash, "episodes": dataset.n_episodes,
                     "frames": dataset.n_frames, "expert_success_rate": dataset.attrs.get("expert_success_rate")},
         "started": (run_dir.record() or {}).get("started", now()),

@@ -1,0 +1,15 @@
+# Named ablation variants: a registered policy plus option overrides. Each runs, and is reported,
+# as its own method row (`harness run --policies h3dp,h3dp-gmm,...`). Sources: H3DP paper Table 4
+# (hierarchical components), Table 5 (number of layers N), Appendix E.3 (GMM layering) and E.6
+# (depth layering only).
+h3dp-no-layering:      {policy: h3dp, label: "H3DP w/o depth layering", options: {layering: none}}
+h3dp-no-multiscale:    {policy: h3dp, label: "H3DP w/o multi-scale", options: {multiscale: false}}
+h3dp-no-hierarchical:  {policy: h3dp, label: "H3DP w/o hierarchical action", options: {hierarchical_action: false}}
+h3dp-layering-only:    {policy: h3dp, label: "H3DP depth layering only", options: {multiscale: false, hierarchical_action: false}}
+h3dp-gmm:              {policy: h3dp, label: "H3DP (GMM layering)", options: {layering: gmm}}
+h3dp-n1:               {policy: h3dp, label: "H3DP (N=1)", options: {n_layers: 1}}
+h3dp-n2:               {policy: h3dp, label: "H3DP (N=2)", options: {n_layers: 2}}
+h3dp-n3:               {policy: h3dp, label: "H3DP (N=3)", options: {n_layers: 3}}
+h3dp-n4:               {policy: h3dp, label: "H3DP (N=4)", options: {n_layers: 4}}
+h3dp-n5:               {policy: h3dp, label: "H3DP (N=5)", options: {n_layers: 5}}
+h3dp-n6:               {policy: h3dp, label: "H3DP (N=6)", options: {n_layers: 6}}

@@ -1,0 +1,67 @@
+"""Budgets: the paper's Appendix A tables are encoded exactly; bad budgets fail clearly."""
+
+import pytest
+
+from harness.budgets import base_policy, resolve
+from harness.errors import HarnessError
+
+# (suite, T_o, T_a, T_p, betas, lr, weight decay, LR schedule, T, inference steps, sampler, image size)
+APPENDIX_A = [
+    ("metaworld", 2, 2, 4, (0.95, 0.999), 1e-4, 1e-6, "cosine", 50, 20, "ddim", (128, 128)),
+    ("adroit", 2, 2, 4, (0.95, 0.999), 1e-4, 1e-6, "cosine", 50, 20, "ddim", (84, 84)),
+    ("maniskill", 2, 8, 16, (0.9, 0.95), 1e-4, 1e-4, "one_cycle", 100, 100, "ddpm", (128, 128)),
+    ("robotwin", 3, 2, 8, (0.95, 0.999), 1e-4, 1e-6, "cosine", 100, 100, "ddpm", (180, 320)),
+]
+
+
+@pytest.mark.parametrize("row", APPENDIX_A, ids=[r[0] for r in APPENDIX_A])
+def test_paper_budget_matches_appendix_a(row):
+    suite, t_o, t_a, t_p, betas, lr, wd, schedule, steps, inference, sampler, size = row
+    config = resolve("paper", suite, "h3dp")
+    assert config.horizons == {"obs": t_o, "action": t_a, "pred": t_p}
+    assert tuple(config.train.betas) == betas and config.train.lr == lr and config.train.weight_decay == wd
+    assert config.train.lr_schedule == schedule
+    assert config.diffusion == {"train_timesteps": steps, "inference_timesteps": inference, "sampler": sampler,
+                                "prediction_type": "epsilon"}
+    assert tuple(config.image_size) == size
+    assert config.policy_options["stage_boundaries"] == [0.0, 0.4, 0.6, 0.8, 1.0]
+    assert config.eval.episodes == 20 and config.train.eval_every_epochs == 200
+
+
+def test_paper_scales_and_layers_per_benchmark_and_group():
+    assert resolve("paper", "metaworld", "h3dp", "medium").policy_options["scales"] == [[1, 1], [3, 3], [5, 5], [7, 7]]
+    assert resolve("paper", "adroit", "h3dp").policy_options["scales"][-1] == [6, 6]
+    assert resolve("paper", "robotwin", "h3dp").policy_options["scales"] == [[1, 3], [3, 5], [5, 7], [5, 9]]
+    layers = {g: resolve("paper", "metaworld", "h3dp", g).policy_options["n_layers"]
+              for g in ("medium", "hard", "hard++")}
+    assert layers == {"medium": 3, "hard": 4, "hard++": 4}
+    assert resolve("paper", "adroit", "h3dp").policy_options["n_layers"] == 4
+    assert resolve("paper", "maniskill", "h3dp").policy_options["n_layers"] == 3
+
+
+def test_variants_override_their_base_policy():
+    config = resolve("cpu", "metaworld", "h3dp-layering-only")
+    assert base_policy("h3dp-layering-only") == "h3dp" and base_policy("dp") == "dp"
+    assert config.policy == "h3dp-layering-only"
+    assert config.policy_options["multiscale"] is False and config.policy_options["hierarchical_action"] is False
+    assert config.policy_options["encoder_widths"] == resolve("cpu", "metaworld", "h3dp").policy_options[
+        "encoder_widths"]
+
+
+def test_config_hash_is_stable_and_sensitive():
+    assert resolve("cpu", "metaworld", "dp").hash() == resolve("cpu", "metaworld", "dp").hash()
+    assert resolve("cpu", "metaworld", "dp").hash() != resolve("cpu", "metaworld", "dp_depth").hash()
+
+
+def test_bad_budgets(tmp_path):
+    with pytest.raises(HarnessError, match="unknown budget"):
+        resolve("nope", "metaworld", "dp")
+    bad = tmp_path / "b.yaml"
+    bad.write_text("name: b\ndefaults: {demos: 3}\n")
+    with pytest.raises(HarnessError, match="missing section|missing key"):
+        resolve(str(bad), "metaworld", "dp")
+    bad.write_text("name: b\ndefaults: [\n")
+    with pytest.raises(HarnessError, match="invalid YAML"):
+        resolve(str(bad), "metaworld", "dp")
+    with pytest.raises(HarnessError, match="does not exist"):
+        resolve(str(tmp_path / "missing.yaml"), "metaworld", "dp")
