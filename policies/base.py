@@ -75,6 +75,3 @@ class Policy(nn.Module, abc.ABC):
 
     def reset(self) -> None:  # noqa: B027 - stateless by default
         """Called at the start of every evaluation episode."""
-
-    def metric_names(self) -> tuple[str, ...]:
-        return ("loss",)

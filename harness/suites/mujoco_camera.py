@@ -11,6 +11,8 @@ in tests/test_metaworld_suite.py):
 
 from __future__ import annotations
 
+import atexit
+
 import numpy as np
 
 
@@ -46,6 +48,8 @@ class MujocoRGBDCamera:
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
         self._zbuffer = np.empty((height, width), dtype=np.float32)
+        # Free the GL context before MuJoCo's own exit hook terminates the EGL display.
+        atexit.register(self.close)
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         """(rgb uint8 (H, W, 3), depth float32 metres (H, W)), row 0 at the top of the image."""

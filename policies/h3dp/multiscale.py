@@ -95,10 +95,11 @@ class MultiScaleQuantizer(nn.Module):
             step = refiner(upsampled.reshape(b, m * c, h_k, w_k)).view(b, m, c, h_k, w_k)
             accumulated = accumulated + step
             residual = residual - step
-            consistency = consistency + F.mse_loss(accumulated, target) + self.beta * F.mse_loss(
-                features, accumulated.detach())
             outputs.append(accumulated + features - target)  # value f̂_k, gradient also to the encoder
-            usage[f"perplexity_scale{k + 1}"] = _perplexity(index, self.codebooks.shape[1])
+            if self.training:  # losses and code statistics are training-time work only
+                consistency = consistency + F.mse_loss(accumulated, target) + self.beta * F.mse_loss(
+                    features, accumulated.detach())
+                usage[f"perplexity_scale{k + 1}"] = _perplexity(index, self.codebooks.shape[1])
         return outputs, consistency * m, usage
 
 
