@@ -139,6 +139,10 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
     group_block = (suite_block.pop("groups", None) or {}).get(group, {})
     merged = _merge(_merge(raw["defaults"], suite_block), group_block)
     variant = variants().get(policy)
+    # Per-policy diffusion settings (e.g. DP3's sample prediction), keyed by the base policy.
+    policy_diffusion = (merged.pop("policy_diffusion", None) or {}).get(variant["policy"] if variant else policy)
+    if policy_diffusion:
+        merged["diffusion"] = {**merged["diffusion"], **policy_diffusion}
     budget_policies = merged.pop("policies", None) or {}
     policy_options = budget_policies.get(policy, {})
     if variant is not None:

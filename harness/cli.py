@@ -78,6 +78,12 @@ def cmd_collect(args: argparse.Namespace) -> int:
                      progress=not args.quiet)
     print(f"wrote {result.out}: {result.stats.successes} demos, {result.frames} frames in "
           f"{result.seconds:.1f} s ({result.frames / result.seconds:.1f} frames/s)")
+    if args.preview:
+        from harness.demo_store import DemoDataset
+        from harness.preview import write_preview
+
+        preview = write_preview(DemoDataset(result.out), result.out.with_name(f"{result.out.name}.preview.png"))
+        print(f"preview: {preview}")
     print(result.summary_line())
     return 0
 
@@ -198,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", help="camera name (default: the suite's)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--preview", action="store_true", help="also write OUT.preview.png (rgb, depth, point clouds)")
     p.set_defaults(func=cmd_collect)
 
     p = sub.add_parser("expert-success", help="expert success rates (no rendering) beside the paper's")

@@ -16,8 +16,8 @@ from harness.errors import HarnessError
 from harness.rollout import run_episode
 from harness.suites.base import Suite
 
-RECORDED_KEYS = ("rgb", "depth", "proprio", "state")
-
+# Every observation key the env returns is recorded: rgb, depth, proprio, state and, for suites
+# with a point-cloud spec, point_cloud_<variant>.
 
 @dataclass
 class ExpertStats:
@@ -69,6 +69,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
         "episode_seed_scheme": f"demo_episode_seed(seed, i) = seed * {seeding.EPISODES_PER_SEED} + i",
         "image_size": list(image_size or suite.config.image_size),
         "max_episode_steps": env.max_episode_steps, "shadows": suite.config.shadows,
+        "point_cloud": suite.config.point_cloud,
         "provenance": provenance.environment(),
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
@@ -82,7 +83,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
                                        f"attempts on {task}; fewer than the {episodes} demos asked for")
                 episode_seed = seeding.demo_episode_seed(seed, stats.attempts)
                 expert.reset()
-                episode = run_episode(env, expert.act, episode_seed, record=RECORDED_KEYS)
+                episode = run_episode(env, expert.act, episode_seed, record=env.observation_keys)
                 stats.attempts += 1
                 if episode.success:
                     stats.successes += 1

@@ -5,6 +5,7 @@
     data/proprio  (T, P)       float32
     data/state    (T, S)       float32
     data/action   (T, A)       float32
+    data/point_cloud_<variant>  (T, P, 3) float32 world-frame points, one chunk per frame (if the suite has them)
     meta/episode_ends  (E,)    int64, exclusive end index of each episode in the time axis
     meta/episode_seeds (E,)    int64, the seed each episode was reset with
 
@@ -29,18 +30,30 @@ from harness.errors import HarnessError
 FORMAT = "h3dp-bench/demo-v1"
 DEPTH_SCALE = 1000.0  # stored units per metre (uint16 millimetres: 1 mm steps up to 65.5 m)
 
-# key -> stored dtype; image keys are chunked one frame per chunk for lazy window reads.
+# key -> stored dtype; per-frame keys (images, point clouds) get one chunk per frame for lazy reads.
 STORED_DTYPES = {"rgb": "uint8", "depth": "uint16", "proprio": "float32", "state": "float32",
                  "action": "float32"}
-IMAGE_KEYS = ("rgb", "depth")
+POINT_CLOUD_PREFIX = "point_cloud_"
 LOWDIM_CHUNK = 4096
+
+
+def stored_dtype(key: str) -> str:
+    if key.startswith(POINT_CLOUD_PREFIX):
+        return "float32"
+    if key not in STORED_DTYPES:
+        raise ValueError(f"no storage rule for key {key!r}")
+    return STORED_DTYPES[key]
+
+
+def is_per_frame(key: str) -> bool:
+    return key in ("rgb", "depth") or key.startswith(POINT_CLOUD_PREFIX)
 
 
 def _to_stored(key: str, values: np.ndarray) -> np.ndarray:
     if key == "depth":
         millimetres = np.round(np.asarray(values, dtype=np.float64) * DEPTH_SCALE)
         return np.clip(millimetres, 0, np.iinfo(np.uint16).max).astype(np.uint16)
-    return np.ascontiguousarray(values, dtype=STORED_DTYPES[key])
+    return np.ascontiguousarray(values, dtype=stored_dtype(key))
 
 
 def _hash_episode(hasher: Any, seed: int, episode: dict[str, np.ndarray]) -> None:
@@ -83,9 +96,9 @@ class DemoWriter:
     def _array_for(self, key: str, sample: np.ndarray) -> Any:
         if key not in self._arrays:
             frame_shape = tuple(sample.shape[1:])
-            chunks = (1, *frame_shape) if key in IMAGE_KEYS else (LOWDIM_CHUNK, *frame_shape)
+            chunks = (1, *frame_shape) if is_per_frame(key) else (LOWDIM_CHUNK, *frame_shape)
             self._arrays[key] = self.data.create_array(
-                key, shape=(0, *frame_shape), chunks=chunks, dtype=STORED_DTYPES[key])
+                key, shape=(0, *frame_shape), chunks=chunks, dtype=stored_dtype(key))
         return self._arrays[key]
 
     def add_episode(self, episode: dict[str, np.ndarray], seed: int) -> None:

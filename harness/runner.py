@@ -25,9 +25,14 @@ from harness.suites.base import Suite
 IN_MEMORY_BYTES = 4 * 1024**3
 
 
+# Bumped when collection records new keys, so cached stores of an older layout are not reused.
+DATASET_LAYOUT = "rgbd-pc"
+
+
 def demo_path(data_root: Path, suite: Suite, task: str, config: RunConfig) -> Path:
     h, w = config.image_size
-    return Path(data_root) / suite.name / task / f"{h}x{w}_n{config.demos}_seed{config.demo_seed}.zarr"
+    name = f"{h}x{w}_n{config.demos}_seed{config.demo_seed}_{DATASET_LAYOUT}.zarr"
+    return Path(data_root) / suite.name / task / name
 
 
 def ensure_demos(suite: Suite, task: str, config: RunConfig, data_root: Path, progress: bool) -> DemoDataset:

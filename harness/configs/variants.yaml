@@ -13,3 +13,5 @@ h3dp-n3:               {policy: h3dp, label: "H3DP (N=3)", options: {n_layers: 3
 h3dp-n4:               {policy: h3dp, label: "H3DP (N=4)", options: {n_layers: 4}}
 h3dp-n5:               {policy: h3dp, label: "H3DP (N=5)", options: {n_layers: 5}}
 h3dp-n6:               {policy: h3dp, label: "H3DP (N=6)", options: {n_layers: 6}}
+# DP3 under different segmentation qualities (Appendix E.5, `dp3_segmentation`); `dp3` itself is `ideal`.
+dp3-no-ideal:          {policy: dp3, label: "DP3 (no ideal segmentation)", options: {segmentation: no_ideal}}

@@ -5,6 +5,7 @@ Observations are plain dicts of numpy arrays, the same for every simulator:
   depth    (H, W) float32, metric depth in metres along the optical axis; 0 = no return
   proprio  (P,) float32, robot proprioception
   state    (S,) float64, full simulator state vector (for scripted/RL experts, never for policies)
+  point_cloud_<variant>  (P, 3) float32, world-frame points of a crop variant (suites with `point_cloud`)
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ class SuiteConfig:
     groups: dict[str, list[str]]
     paper_groups: list[str]
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
+    point_cloud: dict[str, Any] | None = None  # n_points and crop boxes per variant (harness.pointcloud)
 
     @staticmethod
     def _read_yaml(text: str, source: str) -> dict[str, Any]:
@@ -123,6 +125,11 @@ class SuiteEnv(abc.ABC):
     @abc.abstractmethod
     def camera_model(self) -> CameraModel | None:
         """The rendering camera, or None when the env was made without rendering."""
+
+    @property
+    @abc.abstractmethod
+    def observation_keys(self) -> tuple[str, ...]:
+        """Keys of every observation this env returns."""
 
     def close(self) -> None:  # noqa: B027 - optional hook
         pass

@@ -15,6 +15,7 @@ import numpy as np
 
 from harness import gl
 from harness.errors import HarnessError
+from harness.pointcloud import PointCloudSpec, point_clouds
 from harness.registry import register_suite
 from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
 from harness.suites.mujoco_camera import MujocoRGBDCamera
@@ -69,6 +70,9 @@ class MetaWorldEnv(SuiteEnv):
             self._rotate_180 = bool(config.cameras[camera].get("rotate_180", False))
             self._height, self._width = image_size
             self._max_depth = config.max_valid_depth_m
+            self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
+            mujoco.mj_forward(model, self._env.data)
+            self._camera_model = self._build_camera_model()  # a fixed camera: computed once
             try:
                 self._renderer = MujocoRGBDCamera(model, self._env.data, self._camera_id,
                                                   self._height, self._width)
@@ -108,11 +112,21 @@ class MetaWorldEnv(SuiteEnv):
                 rgb, depth = rgb[::-1, ::-1], depth[::-1, ::-1]
             obs["rgb"] = np.ascontiguousarray(rgb)
             obs["depth"] = np.ascontiguousarray(depth)
+            if self._point_clouds is not None:
+                obs.update(point_clouds(obs["depth"], self._camera_model, self._point_clouds))
         return obs
 
+    @property
+    def observation_keys(self) -> tuple[str, ...]:
+        keys = ("proprio", "state")
+        if self._renderer is not None:
+            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
+        return keys
+
     def camera_model(self) -> CameraModel | None:
-        if self._renderer is None:
-            return None
+        return self._camera_model if self._renderer is not None else None
+
+    def _build_camera_model(self) -> CameraModel:
         model, data = self._env.model, self._env.data
         fovy = np.deg2rad(model.cam_fovy[self._camera_id])
         focal = 0.5 * self._height / np.tan(0.5 * fovy)

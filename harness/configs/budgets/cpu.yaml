@@ -36,4 +36,8 @@ defaults:
     # Paper structure (N=3, K=4 scales, boundaries {0,.4,.6,.8,1}); small widths for the CPU.
     h3dp: {n_layers: 3, encoder_widths: [8, 16, 32], channels: 32, codebook_size: 128, cond_dim: 128,
            down_dims: [64, 128]}
+    dp3: {point_widths: [64, 128, 256], feature_dim: 64, down_dims: [64, 128]}
+  # DP3's own diffusion settings (Ze et al. 2024): sample prediction, DDIM with 10 steps.
+  policy_diffusion:
+    dp3: {prediction_type: sample, inference_timesteps: 10}
 suites: {}

@@ -39,6 +39,11 @@ defaults:
     h3dp: {n_layers: 3, scales: [[1, 1], [3, 3], [5, 5], [7, 7]], stage_boundaries: [0.0, 0.4, 0.6, 0.8, 1.0],
            channels: 32, encoder_widths: [16, 32, 64], codebook_size: 512, cond_dim: 256,
            down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
+    dp3: {point_widths: [64, 128, 256], feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5,
+          step_embed_dim: 128}
+  # DP3's own diffusion settings (Ze et al. 2024): sample prediction, T = 100, DDIM with 10 steps.
+  policy_diffusion:
+    dp3: {prediction_type: sample, train_timesteps: 100, inference_timesteps: 10, sampler: ddim}
 suites:
   # Table "Hyperparameters used for MetaWorld, DexArt" (table:hyperparams0).
   metaworld:

@@ -33,4 +33,7 @@ defaults:
     dp: {encoder: light, feature_dim: 32, down_dims: [32, 64]}
     dp_depth: {encoder: light, feature_dim: 32, down_dims: [32, 64]}
     h3dp: {encoder_widths: [8, 16], channels: 16, codebook_size: 32, cond_dim: 32, down_dims: [32, 64]}
+    dp3: {point_widths: [32, 64], feature_dim: 32, down_dims: [32, 64]}
+  policy_diffusion:
+    dp3: {prediction_type: sample}
 suites: {}

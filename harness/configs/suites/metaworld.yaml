@@ -17,6 +17,14 @@ max_valid_depth_m: 10.0
 # and N=3 the layers are <1.52 m (robot base), 1.52-1.76 (arm), 1.76-2.12 (workspace) and the far
 # layer (floor, walls, no return), which Algorithm 1 does not encode.
 depth_range_m: [1.4, 2.6]
+# Point clouds (DP3): back-projected from depth in the world frame, cropped, farthest-point sampled.
+# `ideal` is DP3's protocol: keep robot and task objects, drop the table surface (z = 0) and all
+# background; `no_ideal` keeps the table surface and drops only the floor (z = -0.91) and walls.
+point_cloud:
+  n_points: 512
+  crops:
+    ideal: [[-0.55, -0.3, 0.01], [0.55, 0.93, 1.0]]
+    no_ideal: [[-0.7, -0.3, -0.05], [0.7, 1.2, 1.0]]
 cameras:
   # corner2 is mounted upside down in Meta-World's XML; rotate 180 degrees so frames are upright.
   corner2: {rotate_180: true}
