@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import assert_learns_on_fixed_batch
 
 torch = pytest.importorskip("torch")
 
@@ -171,19 +172,7 @@ def test_variants_train_and_act(options):
 
 def test_a_training_step_reduces_loss_on_a_fixed_batch():
     policy, batch = make_policy()
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=3e-3)
-
-    def mean_loss():
-        torch.manual_seed(1)
-        return float(np.mean([policy.compute_loss(batch)[0].item() for _ in range(4)]))
-
-    before = mean_loss()
-    for _ in range(60):
-        loss, _ = policy.compute_loss(batch)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    assert mean_loss() < 0.8 * before
+    assert_learns_on_fixed_batch(policy, batch)
 
 
 def test_visual_encoder_is_small_at_paper_scale():

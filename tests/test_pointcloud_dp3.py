@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers import assert_learns_on_fixed_batch
 
 from harness.pointcloud import PointCloudSpec, backproject, crop, farthest_point_sample, point_clouds
 from harness.suites.base import CameraModel
@@ -100,18 +101,6 @@ def test_dp3_learns_on_a_fixed_batch_and_is_order_invariant():
              "action": torch.rand(8, 4, 4) * 2 - 1}
     shuffled = {**batch, "point_cloud_ideal": batch["point_cloud_ideal"][:, :, torch.randperm(64)]}
     torch.testing.assert_close(policy.encode(batch), policy.encode(shuffled))
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=3e-3)
-
-    def mean_loss():
-        torch.manual_seed(1)
-        return float(np.mean([policy.compute_loss(batch)[0].item() for _ in range(4)]))
-
-    before = mean_loss()
-    for _ in range(60):
-        loss, _ = policy.compute_loss(batch)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    assert mean_loss() < 0.8 * before
+    assert_learns_on_fixed_batch(policy, batch)
     policy.eval()
     assert policy.predict_action({k: v[:1] for k, v in batch.items() if k != "action"}).shape == (1, 4, 4)

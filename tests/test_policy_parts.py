@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import assert_learns_on_fixed_batch
 
 torch = pytest.importorskip("torch")
 
@@ -114,19 +115,7 @@ def test_training_steps_reduce_loss_on_a_fixed_batch(policy_name):
     h, w = config.image_size
     batch = {"rgb": torch.randint(0, 255, (8, 2, h, w, 3), dtype=torch.uint8), "depth": 1 + torch.rand(8, 2, h, w),
              "proprio": torch.randn(8, 2, 4), "action": torch.rand(8, 4, 4) * 2 - 1}
-    optimizer = torch.optim.AdamW(policy.parameters(), lr=3e-3)
-
-    def mean_loss():
-        torch.manual_seed(1)  # the same noise and timesteps for before/after
-        return float(np.mean([policy.compute_loss(batch)[0].item() for _ in range(4)]))
-
-    before = mean_loss()
-    for _ in range(60):
-        loss, _ = policy.compute_loss(batch)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    assert mean_loss() < 0.8 * before
+    assert_learns_on_fixed_batch(policy, batch)
     policy.eval()
     actions = policy.predict_action({k: v[:1] for k, v in batch.items() if k != "action"})
     assert actions.shape == (1, 4, 4) and torch.isfinite(actions).all()

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import torch
 
-from policies.base import Policy, PolicyContext
+from policies.base import PolicyContext
 from policies.common import diffusion
+from policies.common.global_condition import GlobalConditionDiffusionPolicy
 from policies.common.normalizer import Normalizer
 from policies.common.unet1d import ConditionalUnet1D
 from policies.common.vision import crop, depth_to_unit, make_encoder
@@ -28,7 +28,7 @@ def images_to_tensor(obs: dict[str, torch.Tensor], use_depth: bool, depth_range:
     return images
 
 
-class DiffusionPolicy(Policy):
+class DiffusionPolicy(GlobalConditionDiffusionPolicy):
     """Diffusion Policy on RGB (Chi et al. 2023)."""
 
     config_class = DPConfig
@@ -50,9 +50,6 @@ class DiffusionPolicy(Policy):
     def obs_keys(self) -> tuple[str, ...]:
         return ("rgb", "depth", "proprio") if self.config.use_depth else ("rgb", "proprio")
 
-    def fit_normalizer(self, stats: dict[str, dict[str, np.ndarray]]) -> None:
-        self.normalizer.fit(stats)
-
     def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Observation window -> one condition vector per sample (B, cond_dim)."""
         batch = obs["rgb"].shape[0]
@@ -62,21 +59,6 @@ class DiffusionPolicy(Policy):
             proprio = self.normalizer.normalize("proprio", obs["proprio"].float()).flatten(1)
             features = torch.cat([features, proprio], dim=-1)
         return features
-
-    def compute_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        cond = self.encode(batch)
-        actions = self.normalizer.normalize("action", batch["action"].float())
-        loss = diffusion.diffusion_loss(lambda a, t: self.unet(a, t, cond), actions, self.scheduler,
-                                        self.context.diffusion.prediction_type)
-        return loss, {"loss": float(loss.detach())}
-
-    @torch.no_grad()
-    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        cond = self.encode(obs)
-        shape = (cond.shape[0], self.context.pred_horizon, self.context.action_dim)
-        actions = diffusion.sample(lambda a, t: self.unet(a, t, cond), shape, self.scheduler,
-                                   self.context.diffusion.inference_timesteps, device=cond.device)
-        return self.normalizer.unnormalize("action", actions)
 
 
 class DiffusionPolicyDepth(DiffusionPolicy):

@@ -4,12 +4,12 @@ prediction, DDIM with 10 steps) are set by the budget (`policy_diffusion.dp3`)."
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from torch import nn
 
-from policies.base import Policy, PolicyContext
+from policies.base import PolicyContext
 from policies.common import diffusion
+from policies.common.global_condition import GlobalConditionDiffusionPolicy
 from policies.common.normalizer import Normalizer
 from policies.common.unet1d import ConditionalUnet1D
 from policies.dp3.configuration_dp3 import DP3Config
@@ -34,7 +34,7 @@ class PointNetEncoder(nn.Module):
         return self.projection(self.point_mlp(points).max(dim=1).values)
 
 
-class DP3Policy(Policy):
+class DP3Policy(GlobalConditionDiffusionPolicy):
     """DP3: 3D Diffusion Policy on cropped point clouds (Ze et al. 2024)."""
 
     config_class = DP3Config
@@ -57,9 +57,6 @@ class DP3Policy(Policy):
     def obs_keys(self) -> tuple[str, ...]:
         return (self.points_key, "proprio") if self.config.use_proprio else (self.points_key,)
 
-    def fit_normalizer(self, stats: dict[str, dict[str, np.ndarray]]) -> None:
-        self.normalizer.fit(stats)
-
     def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         points = obs[self.points_key].float()
         batch = points.shape[0]
@@ -68,18 +65,3 @@ class DP3Policy(Policy):
             state = self.normalizer.normalize("proprio", obs["proprio"].float())
             features = torch.cat([features, self.state_mlp(state).flatten(1)], dim=-1)
         return features
-
-    def compute_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        cond = self.encode(batch)
-        actions = self.normalizer.normalize("action", batch["action"].float())
-        loss = diffusion.diffusion_loss(lambda a, t: self.unet(a, t, cond), actions, self.scheduler,
-                                        self.context.diffusion.prediction_type)
-        return loss, {"loss": float(loss.detach())}
-
-    @torch.no_grad()
-    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        cond = self.encode(obs)
-        shape = (cond.shape[0], self.context.pred_horizon, self.context.action_dim)
-        actions = diffusion.sample(lambda a, t: self.unet(a, t, cond), shape, self.scheduler,
-                                   self.context.diffusion.inference_timesteps, device=cond.device)
-        return self.normalizer.unnormalize("action", actions)

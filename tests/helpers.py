@@ -1,0 +1,23 @@
+"""Shared test helpers (real code paths only)."""
+
+import numpy as np
+
+
+def assert_learns_on_fixed_batch(policy, batch, steps: int = 60, lr: float = 3e-3, ratio: float = 0.8) -> None:
+    """A few optimiser steps must cut the loss on one fixed batch (noise and timesteps seeded)."""
+    import torch
+
+    optimizer = torch.optim.AdamW(policy.parameters(), lr=lr)
+
+    def mean_loss() -> float:
+        torch.manual_seed(1)
+        return float(np.mean([policy.compute_loss(batch)[0].item() for _ in range(4)]))
+
+    before = mean_loss()
+    for _ in range(steps):
+        loss, _ = policy.compute_loss(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    after = mean_loss()
+    assert after < ratio * before, (before, after)
