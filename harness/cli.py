@@ -35,10 +35,12 @@ def cmd_list(args: argparse.Namespace) -> int:
                                    "source": registry.entry_point_source("suites", name)}
     for kind in ("policies", "experts"):
         for name in registry.names(kind):
-            entry = registry.get(kind, name)
-            doc = (entry.__doc__ or "").strip().splitlines()
-            listing[kind][name] = {"source": registry.entry_point_source(kind, name),
-                                   "description": doc[0] if doc else ""}
+            try:
+                doc = (registry.get(kind, name).__doc__ or "").strip().splitlines()
+                description = doc[0] if doc else ""
+            except ImportError as exc:  # listed even when its heavy dependency is not installed
+                description = f"(unavailable here: {exc})"
+            listing[kind][name] = {"source": registry.entry_point_source(kind, name), "description": description}
     from harness.budgets import variants
 
     listing["variants"] = variants()
