@@ -1,6 +1,6 @@
 """Train-step and inference latency of policies per budget, and the trainer's data-loading share.
 
-    python bench/policy_latency.py [--budgets smoke,cpu,paper] [--policies dp,dp_depth,h3dp] [--data DATASET.zarr]
+    python bench/policy_latency.py [--budgets smoke,cpu,paper] [--policies dp,dp_depth,h3dp,dp3] [--data DATASET.zarr]
 
 Ratios are against the first policy of the list (dp) in the same budget: the same U-Net and
 diffusion settings, so H3DP/DP inference isolates the cost of its visual hierarchy.
@@ -24,8 +24,10 @@ from harness.policy_factory import build_policy, policy_context
 def synthetic_batch(config, batch_size: int) -> dict[str, torch.Tensor]:
     h, w = config.image_size
     t_o, t_p = config.horizons["obs"], config.horizons["pred"]
+    points = torch.rand(batch_size, t_o, 512, 3)
     return {"rgb": torch.randint(0, 255, (batch_size, t_o, h, w, 3), dtype=torch.uint8),
             "depth": 1 + torch.rand(batch_size, t_o, h, w), "proprio": torch.randn(batch_size, t_o, 4),
+            "point_cloud_ideal": points, "point_cloud_no_ideal": points,
             "action": torch.rand(batch_size, t_p, 4) * 2 - 1}
 
 
@@ -97,7 +99,7 @@ def data_wait_share(dataset_path: str, policy_name: str, steps: int) -> tuple[fl
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--budgets", default="smoke,cpu,paper")
-    parser.add_argument("--policies", default="dp,dp_depth,h3dp")
+    parser.add_argument("--policies", default="dp,dp_depth,h3dp,dp3")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--data", help="an 84x84 demo store, to measure the data-loading share")
     args = parser.parse_args()
