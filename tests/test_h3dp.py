@@ -187,3 +187,17 @@ def test_bad_options_are_rejected():
         H3DPConfig(layering="kmeans")
     with pytest.raises(ValueError, match="stage_boundaries"):
         H3DPConfig(stage_boundaries=(0.0, 0.5, 1.0))
+
+
+def test_unused_codes_are_restarted_from_current_features():
+    torch.manual_seed(0)
+    quantizer = MultiScaleQuantizer(1, 4, 32, ((2, 2),), beta=0.25)
+    features = torch.randn(64, 1, 4, 2, 2) * 3 + 10  # far from the initial codebook around 0
+    quantizer(features)  # the first training batch seeds every code from the data
+    assert bool(quantizer.initialised)
+    assert (quantizer.codebooks.detach() - 10).abs().mean() < 5
+    with torch.no_grad():
+        quantizer.codebooks[0, 1:] = -100.0  # all but one code unreachable
+    for _ in range(8):
+        _, _, usage = quantizer(features)
+    assert usage["perplexity_scale1"] > 8  # dead codes were restarted onto the features
