@@ -45,6 +45,8 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
         rows.append({"suite": record["suite"], "group": record["group"], "task": record["task"],
                      "policy": record["policy"], "budget": record["budget"], "seed": record["seed"],
                      "success": 100 * record["success_top_k"], "top_k": record["top_k"],
+                     "untrained": 100 * record["success_untrained"] if record.get("success_untrained") is not None
+                     else np.nan,
                      "evaluations": record["evaluations"], "path": str(record_path.parent)})
     return pd.DataFrame(rows)
 
@@ -56,7 +58,7 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
         mean, std = across_seeds(df["success"].tolist())
         rows.append({"suite": suite, "group": group, "task": task, "policy": policy, "budget": budget,
                      "method": method_label(policy, budget), "source": "ours", "success_mean": mean,
-                     "success_std": std, "n_seeds": len(df)})
+                     "success_std": std, "n_seeds": len(df), "untrained_mean": df["untrained"].mean()})
     return pd.DataFrame(rows)
 
 
@@ -68,7 +70,7 @@ def paper_rows(suites: list[str]) -> pd.DataFrame:
         "suite": table.benchmark.map(benchmarks), "group": table.group.str.lower(), "task": table.task,
         "policy": table.method.map(lambda m: POLICY_OF_METHOD.get(m, m)), "budget": "paper",
         "method": table.method + " (paper)", "source": "paper", "success_mean": table.success_rate.astype(float),
-        "success_std": np.nan, "n_seeds": 3})
+        "success_std": np.nan, "n_seeds": 3, "untrained_mean": np.nan})
 
 
 def _cell(mean: float, std: float) -> str:
@@ -103,7 +105,15 @@ def _source_of(label: str) -> str:
 
 
 def _order(methods: list[str]) -> list[str]:
-    return sorted(methods, key=lambda m: (_source_of(m) == "paper", m))
+    """Ours before the paper's; within each, the paper's method order (H3DP, DP, DP w/ depth, DP3),
+    then variants alphabetically."""
+    canonical = list(METHOD_NAMES.values())
+
+    def key(method: str) -> tuple:
+        name = method.split(" [ours")[0].removesuffix(" (paper)")
+        return (_source_of(method) == "paper", canonical.index(name) if name in canonical else len(canonical), method)
+
+    return sorted(methods, key=key)
 
 
 def per_task_table(long: pd.DataFrame, suite: str) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -147,14 +157,17 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     tasks = list(dict.fromkeys(df.task))
     cols = min(4, len(tasks))
     rows = int(np.ceil(len(tasks) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(7.0, 4.5 * cols), 3.4 * rows), squeeze=False)
+    methods = _order([method_label(p, b) for p, b in dict.fromkeys(zip(df.policy, df.budget, strict=True))])
+    colors = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
     for ax, task in zip(axes.flat, tasks, strict=False):
         for (policy, budget), group in df[df.task == task].groupby(["policy", "budget"]):
             curves = pd.DataFrame([{e["epoch"]: 100 * e["success_rate"] for e in evals}
                                    for evals in group.evaluations]).sort_index(axis=1)
             mean, std = curves.mean(), curves.std(ddof=0).fillna(0)
-            line, = ax.plot(mean.index, mean.values, marker="o", ms=3, label=method_label(policy, budget))
-            ax.fill_between(mean.index, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+            label = method_label(policy, budget)
+            ax.plot(mean.index, mean.values, marker="o", ms=3, label=label, color=colors[label])
+            ax.fill_between(mean.index, mean - std, mean + std, color=colors[label], alpha=0.2)
         ax.set_title(task)
         ax.set_xlabel("epoch")
         ax.set_ylabel("success (%)")
@@ -163,7 +176,7 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     for ax in list(axes.flat)[len(tasks):]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"{suite}: evaluation success during training (mean ± std over seeds)")
+    fig.suptitle(f"{suite}: evaluation success during training (mean ± std over seeds)", fontsize=10)
     fig.tight_layout()
     path = out / f"learning_curves_{suite}.png"
     tmp = path.with_name(f".{path.stem}.tmp.png")
