@@ -38,7 +38,7 @@ def cmd_list(args: argparse.Namespace) -> int:
             try:
                 doc = (registry.get(kind, name).__doc__ or "").strip().splitlines()
                 description = doc[0] if doc else ""
-            except ImportError as exc:  # listed even when its heavy dependency is not installed
+            except HarnessError as exc:  # listed even when its heavy dependency is not installed
                 description = f"(unavailable here: {exc})"
             listing[kind][name] = {"source": registry.entry_point_source(kind, name), "description": description}
     from harness.budgets import variants

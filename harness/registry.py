@@ -68,7 +68,11 @@ def get(kind: str, name: str) -> Any:
     if name not in eps:
         known = ", ".join(names(kind)) or "none"
         raise HarnessError(f"unknown {_SINGULAR[kind]} {name!r}; known: {known}")
-    obj = eps[name].load()
+    try:
+        obj = eps[name].load()
+    except ImportError as exc:
+        raise HarnessError(f"{_SINGULAR[kind]} {name!r} cannot be loaded ({exc}); install its dependencies, "
+                           "e.g. pip install -e '.[torch]'") from exc
     # An entry point may name a module (whose decorators register it) or the object itself.
     return _registered[kind].setdefault(name, obj)
 
