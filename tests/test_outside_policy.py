@@ -1,6 +1,7 @@
 """A policy from an outside package (tests/ext_policy) is listed, trained and evaluated through the
 `harness.policies` entry point, with no edit of this repository."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -15,7 +16,9 @@ PACKAGE = Path(__file__).parent / "ext_policy"
 @pytest.fixture(scope="module")
 def outside_env(tmp_path_factory):
     target = tmp_path_factory.mktemp("site")
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+    # Build with this environment's setuptools when it has one (no download), else in isolation.
+    isolation = [] if importlib.util.find_spec("setuptools") is None else ["--no-build-isolation"]
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", *isolation,
                     "--target", str(target), str(PACKAGE)], check=True, capture_output=True, timeout=300)
     return {**os.environ, "PYTHONPATH": f"{target}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
 

@@ -36,6 +36,7 @@ def test_crop_keeps_and_removes_the_expected_points():
 
 
 def test_fps_returns_distinct_points_covering_the_cloud():
+    pytest.importorskip("fpsample")
     rng = np.random.default_rng(0)
     # A dense blob and a few far outliers: FPS must reach the outliers, a random subset rarely does.
     cloud = np.concatenate([rng.normal(0, 0.05, (5000, 3)), [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, 0, -1]]])
@@ -51,6 +52,7 @@ def test_fps_returns_distinct_points_covering_the_cloud():
 
 
 def test_small_and_empty_clouds_are_padded():
+    pytest.importorskip("fpsample")
     assert farthest_point_sample(np.zeros((0, 3)), 8).shape == (8, 3)
     few = np.arange(9, dtype=np.float32).reshape(3, 3)
     padded = farthest_point_sample(few, 8)
@@ -58,6 +60,7 @@ def test_small_and_empty_clouds_are_padded():
 
 
 def test_point_clouds_per_variant():
+    pytest.importorskip("fpsample")
     depth = np.full((4, 6), 2.0)
     spec = PointCloudSpec.from_config({"n_points": 5, "crops": {"all": [[-9, -9, -9], [9, 9, 9]],
                                                                 "left": [[-9, -9, -9], [0.0, 9, 9]]}})
