@@ -21,3 +21,12 @@ def assert_learns_on_fixed_batch(policy, batch, steps: int = 60, lr: float = 3e-
         optimizer.step()
     after = mean_loss()
     assert after < ratio * before, (before, after)
+
+
+def require_torch_extra():
+    """Skip the calling module unless the `torch` extra (torch, diffusers, scikit-learn, fpsample) is installed."""
+    import pytest
+
+    for module in ("diffusers", "sklearn", "fpsample"):
+        pytest.importorskip(module)
+    return pytest.importorskip("torch")

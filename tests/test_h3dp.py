@@ -5,9 +5,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch
+from helpers import assert_learns_on_fixed_batch, require_torch_extra
 
-torch = pytest.importorskip("torch")
+torch = require_torch_extra()
 
 from harness.budgets import resolve  # noqa: E402
 from harness.policy_factory import build_policy, policy_context  # noqa: E402

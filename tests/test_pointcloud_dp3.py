@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch
+from helpers import assert_learns_on_fixed_batch, require_torch_extra
 
 from harness.pointcloud import PointCloudSpec, backproject, crop, farthest_point_sample, point_clouds
 from harness.suites.base import CameraModel
@@ -90,7 +90,7 @@ def test_env_clouds_match_between_collection_and_evaluation(metaworld_suite, tmp
 
 
 def test_dp3_learns_on_a_fixed_batch_and_is_order_invariant():
-    torch = pytest.importorskip("torch")
+    torch = require_torch_extra()
     from harness.budgets import resolve
     from harness.policy_factory import build_policy, policy_context
 

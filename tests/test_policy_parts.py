@@ -5,9 +5,9 @@ import math
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch
+from helpers import assert_learns_on_fixed_batch, require_torch_extra
 
-torch = pytest.importorskip("torch")
+torch = require_torch_extra()
 
 from policies.common.diffusion import DiffusionConfig, make_scheduler, sample  # noqa: E402
 from policies.common.normalizer import Normalizer  # noqa: E402

@@ -4,8 +4,9 @@ import dataclasses
 
 import numpy as np
 import pytest
+from helpers import require_torch_extra
 
-torch = pytest.importorskip("torch")
+torch = require_torch_extra()
 
 from harness.budgets import resolve  # noqa: E402
 from harness.demo_store import DemoDataset, DemoWriter  # noqa: E402
