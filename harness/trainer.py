@@ -114,6 +114,10 @@ class Trainer:
         if self.ema is None:
             return self.policy
         self.ema.copy_to(self.ema_policy.parameters())
+        live = dict(self.policy.named_parameters())
+        for name, parameter in self.ema_policy.named_parameters():
+            if name in self.policy.ema_excluded:
+                parameter.data.copy_(live[name].data)
         return self.ema_policy
 
     # --- checkpointing -------------------------------------------------------------------------

@@ -47,6 +47,9 @@ class Policy(nn.Module, abc.ABC):
     config_class: ClassVar[type]
     # Low-dimensional keys min-max normalised from dataset statistics.
     normalized_keys: ClassVar[tuple[str, ...]] = ("action", "proprio")
+    # Parameters the EMA copy takes from the live model instead of averaging (e.g. VQ codebooks,
+    # whose restarted codes an average would blur into vectors no feature maps to).
+    ema_excluded: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, config, context: PolicyContext):
         super().__init__()

@@ -89,3 +89,28 @@ def test_unreadable_checkpoint_is_a_clear_error(setup):
     with pytest.raises(HarnessError, match="unreadable"):
         make_trainer(None).fit()
     assert run_dir.checkpoint.read_bytes() == b"garbage"  # nothing overwritten
+
+
+def test_ema_copy_takes_excluded_parameters_from_the_live_model(tmp_path):
+    import numpy as np
+
+    config = resolve("smoke", "metaworld", "h3dp")
+    context = policy_context(config, 4, 4, (1.4, 2.6))
+    h, w = config.image_size
+    rng = np.random.default_rng(0)
+    with DemoWriter(tmp_path / "d.zarr", {}) as writer:
+        writer.add_episode({"rgb": rng.integers(0, 255, (8, h, w, 3), dtype=np.uint8),
+                            "depth": 1.4 + rng.random((8, h, w), dtype=np.float32),
+                            "proprio": rng.random((8, 4), dtype=np.float32),
+                            "action": rng.random((8, 4), dtype=np.float32)}, seed=0)
+        writer.commit()
+    dataset = DemoDataset(tmp_path / "d.zarr")
+    policy = build_policy(config, context)
+    policy.fit_normalizer(compute_stats(dataset, ("action", "proprio", "depth")))
+    train = dataclasses.replace(config.train, batch_size=2)  # several steps, so the EMA lags the live weights
+    trainer = Trainer(policy, WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys), train,
+                      RunDir(tmp_path / "runs", "s", "t", "h3dp", "smoke", 0), seed=0, progress=False)
+    trainer._train_epoch(type("Bar", (), {"update": lambda *a: None, "set_postfix": lambda *a, **k: None})())
+    ema_policy = trainer.eval_policy()
+    torch.testing.assert_close(ema_policy.quantizer.codebooks, policy.quantizer.codebooks)
+    assert not torch.equal(ema_policy.encoder.net[0].weight, policy.encoder.net[0].weight)  # averaged

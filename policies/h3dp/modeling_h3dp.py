@@ -44,6 +44,7 @@ class H3DPPolicy(Policy):
 
     config_class = H3DPConfig
     normalized_keys = ("action", "proprio", "depth")
+    ema_excluded = ("quantizer.codebooks",)
 
     def __init__(self, config: H3DPConfig, context: PolicyContext):
         super().__init__(config, context)
