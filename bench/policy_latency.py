@@ -41,7 +41,7 @@ def median_seconds(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def model_latency(budget: str, policy_name: str, repeats: int) -> tuple[float, float, int]:
+def model_latency(budget: str, policy_name: str, repeats: int, train: bool = True) -> tuple[float, float, int]:
     config = resolve(budget, "metaworld", policy_name)
     policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
     policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
@@ -54,7 +54,7 @@ def model_latency(budget: str, policy_name: str, repeats: int) -> tuple[float, f
         loss.backward()
         optimizer.step()
 
-    step = median_seconds(train_step, repeats)
+    step = median_seconds(train_step, repeats) if train else float("nan")
     policy.eval()
     obs = {k: v[:1] for k, v in synthetic_batch(config, 1).items() if k != "action"}
     infer = median_seconds(lambda: policy.predict_action(obs), repeats * 2)
@@ -102,6 +102,7 @@ def main() -> None:
     parser.add_argument("--policies", default="dp,dp_depth,h3dp,dp3")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--data", help="an 84x84 demo store, to measure the data-loading share")
+    parser.add_argument("--inference-only", action="store_true", help="skip train steps (paper-size models)")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(f"{'budget':7s} {'policy':10s} {'params':>9s} {'train step (s)':>15s} {'inference (s)':>14s} "
@@ -109,7 +110,7 @@ def main() -> None:
     for budget in args.budgets.split(","):
         reference = None
         for policy_name in args.policies.split(","):
-            step, infer, params = model_latency(budget, policy_name, args.repeats)
+            step, infer, params = model_latency(budget, policy_name, args.repeats, train=not args.inference_only)
             reference = reference or (step, infer)
             print(f"{budget:7s} {policy_name:10s} {params / 1e6:8.2f}M {step:15.3f} {infer:14.4f} "
                   f"{step / reference[0]:10.2f}x {infer / reference[1]:9.2f}x")
