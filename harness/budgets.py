@@ -71,6 +71,13 @@ class RunConfig:
     def hash(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
 
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], where: str = "run config") -> RunConfig:
+        """The inverse of `to_dict` (a run record's `config`)."""
+        values = {**values, "train": _typed(TrainConfig, values["train"], f"{where}: train"),
+                  "eval": _typed(EvalConfig, values["eval"], f"{where}: eval")}
+        return _typed(cls, values, where)
+
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     merged = copy.deepcopy(base)

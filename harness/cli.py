@@ -141,17 +141,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     budget = args.budget or ("smoke" if args.suite == "smoke" else "cpu")
     if args.budget is None:
         print(f"budget: {budget} (default; --budget paper for the paper's settings, a GPU/cluster job)")
-    plan = [(suite, task, policy, seed) for suite in suites
+    # Every config is resolved before any work, so a bad budget fails at once.
+    plan = [(suite, task, config, seed) for suite in suites
             for task in (suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks)
-            for policy in policies for seed in seeds]
+            for policy in policies for config in [resolve(budget, suite.name, policy, suite.group_of(task))]
+            for seed in seeds]
     print(f"{len(plan)} runs: suites {','.join(s.name for s in suites)}; policies {','.join(policies)}; "
           f"seeds {seeds}; budget {budget}; results in {args.out}")
-    configs = {(suite.name, policy, group): resolve(budget, suite.name, policy, group)
-               for suite, task, policy, _ in plan for group in [suite.group_of(task)]}
     failures = 0
-    for suite, task, policy, seed in plan:
+    for suite, task, config, seed in plan:
         try:
-            config = configs[suite.name, policy, suite.group_of(task)]
             run_one(suite, task, config, seed, Path(args.out), Path(args.data), progress=not args.quiet)
         except HarnessError as exc:
             if not args.keep_going:

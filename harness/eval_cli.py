@@ -6,25 +6,18 @@ import dataclasses
 import json
 from pathlib import Path
 
-from harness.budgets import EvalConfig, RunConfig, TrainConfig
+from harness.budgets import RunConfig
 from harness.errors import HarnessError
 from harness.results_store import write_json_atomic
-
-
-def load_run_config(record: dict) -> RunConfig:
-    config = dict(record["config"])
-    config["train"] = TrainConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["train"].items()})
-    config["eval"] = EvalConfig(**config["eval"])
-    config["image_size"] = tuple(config["image_size"])
-    return RunConfig(**config)
 
 
 def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool) -> dict:
     import torch
 
     from harness import registry
+    from harness.demo_store import DemoDataset
     from harness.evaluator import Evaluator
-    from harness.policy_factory import build_policy, policy_context
+    from harness.policy_factory import build_policy, context_for_dataset
 
     record_path = run / "run.json"
     if not record_path.exists():
@@ -33,15 +26,11 @@ def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool) ->
     weights = run / "checkpoints" / "policy.pt"
     if record.get("status") != "complete" or not weights.exists():
         raise HarnessError(f"{run} has no finished weights (status {record.get('status')!r})")
-    config = load_run_config(record)
+    config = RunConfig.from_dict(record["config"], f"{record_path}: config")
     if workers is not None:
         config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, workers=workers))
     suite = registry.get("suites", config.suite)()
-    from harness.demo_store import DemoDataset
-
-    dataset = DemoDataset(record["dataset"]["path"])
-    context = policy_context(config, dataset.arrays["action"].shape[1], dataset.arrays["proprio"].shape[1],
-                             suite.config.depth_range_m)
+    context = context_for_dataset(config, DemoDataset(record["dataset"]["path"]), suite)
     policy = build_policy(config, context)
     policy.load_state_dict(torch.load(weights, map_location="cpu", weights_only=True))
     evaluator = Evaluator(config, record["task"], context, record["seed"], run)

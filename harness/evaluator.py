@@ -19,6 +19,7 @@ import numpy as np
 
 from harness import registry, seeding
 from harness.budgets import RunConfig
+from harness.results_store import write_atomic
 from harness.rollout import run_episode
 
 
@@ -149,10 +150,8 @@ class Evaluator:
                 results = _run_episodes(env, policy, self.config, seeds, video, videos)
             else:
                 weights = self.work_dir / "eval_weights.pt"
-                weights.parent.mkdir(parents=True, exist_ok=True)
-                tmp = weights.with_suffix(".tmp")
-                torch.save(policy.state_dict(), tmp)
-                os.replace(tmp, weights)
+                state = policy.state_dict()
+                write_atomic(weights, lambda tmp: torch.save(state, tmp))
                 if self._pool is None:
                     threads = max(1, (os.cpu_count() or 1) // self.workers)
                     self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from harness import paper
 from harness.collect import expert_success
+from harness.results_store import write_text_atomic
 from harness.suites.base import Suite
 
 
@@ -28,13 +29,13 @@ def write_expert_table(suite: Suite, tasks: list[str], attempts: int, seed: int,
     table["diff"] = table["ours_%"] - table["paper_%"]
     out.mkdir(parents=True, exist_ok=True)
     stem = f"expert_success_{suite.name}"
-    paper.write_atomic(out / f"{stem}.csv", table.to_csv(index=False, float_format="%.1f"))
+    write_text_atomic(out / f"{stem}.csv", table.to_csv(index=False, float_format="%.1f"))
     header = (f"Expert success on {suite.name}: {attempts} attempts per task, demo seeds of --seed {seed}; "
               f"paper: 200 episodes.\n\n")
     mean_row = pd.DataFrame([{"group": "mean", "task": "", "attempts": attempts,
                               "ours_%": table["ours_%"].mean(), "paper_%": table["paper_%"].mean(),
                               "seconds": table["seconds"].sum(), "diff": table["diff"].mean()}])
-    paper.write_atomic(out / f"{stem}.md", header + paper.to_markdown(pd.concat([table, mean_row])))
+    write_text_atomic(out / f"{stem}.md", header + paper.to_markdown(pd.concat([table, mean_row])))
     print(paper.to_markdown(table))
     print(f"wrote {out / stem}.csv and .md")
     return table

@@ -21,6 +21,12 @@ def policy_context(config: RunConfig, action_dim: int, proprio_dim: int, depth_r
                          diffusion=diffusion)
 
 
+def context_for_dataset(config: RunConfig, dataset, suite):
+    """The PolicyContext of a run: sizes from its demo store, depth range from its suite."""
+    return policy_context(config, dataset.arrays["action"].shape[1], dataset.arrays["proprio"].shape[1],
+                          suite.config.depth_range_m)
+
+
 def build_policy(config: RunConfig, context):
     from harness.budgets import base_policy
     from policies.base import build_config

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from harness.demo_store import POINT_CLOUD_PREFIX, DemoDataset
+from harness.results_store import write_atomic
 
 
 def write_preview(dataset: DemoDataset, out: Path, frame: int = 0) -> Path:
@@ -39,8 +40,6 @@ def write_preview(dataset: DemoDataset, out: Path, frame: int = 0) -> Path:
         ax.view_init(elev=25, azim=-60)
     fig.suptitle(f"{dataset.attrs.get('suite')}/{dataset.attrs.get('task')}: {dataset.path.name}")
     fig.tight_layout()
-    tmp = out.with_name(f".{out.stem}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    write_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))
     plt.close(fig)
-    tmp.replace(out)
     return out

@@ -20,6 +20,7 @@ import pandas as pd
 from harness import paper
 from harness.errors import HarnessError
 from harness.metrics import across_seeds
+from harness.results_store import write_atomic, write_text_atomic
 
 METHOD_NAMES = {"h3dp": "H3DP", "dp": "DP", "dp_depth": "DP (w/ depth)", "dp3": "DP3"}
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
@@ -179,10 +180,8 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     fig.suptitle(f"{suite}: evaluation success during training (mean ± std over seeds)", fontsize=10)
     fig.tight_layout()
     path = out / f"learning_curves_{suite}.png"
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 
@@ -192,9 +191,10 @@ def write_report(runs_root: Path, out: Path) -> pd.DataFrame:
         raise HarnessError(f"no completed runs under {runs_root}; train some with `harness run`")
     out.mkdir(parents=True, exist_ok=True)
     suites = list(dict.fromkeys(runs.suite))
-    long = pd.concat([aggregate(runs), paper_rows(suites)], ignore_index=True)
-    paper.write_atomic(out / "results_long.csv", long.to_csv(index=False, float_format="%.2f"))
-    seeds = ", ".join(str(n) for n in sorted(set(aggregate(runs).n_seeds)))
+    ours = aggregate(runs)
+    long = pd.concat([ours, paper_rows(suites)], ignore_index=True)
+    write_text_atomic(out / "results_long.csv", long.to_csv(index=False, float_format="%.2f"))
+    seeds = ", ".join(str(n) for n in sorted(set(ours.n_seeds)))
     written = [out / "results_long.csv"]
     for suite in suites:
         cells, means = per_task_table(long, suite)
@@ -202,14 +202,14 @@ def write_report(runs_root: Path, out: Path) -> pd.DataFrame:
         caption = (f"Success rates (\\%) on {suite}, mean $\\pm$ std over {seeds} seed(s); per seed the "
                    f"{'mean of the ' + str(k) + ' highest' if k > 1 else 'highest'} evaluation success rates "
                    "over training (top-k protocol, Section 4.1.1). Rows marked (paper) are the paper's numbers.")
-        paper.write_atomic(out / f"per_task_{suite}.tex", _styled_latex(cells, means, caption, f"tab:per_task_{suite}"))
-        paper.write_atomic(out / f"per_task_{suite}.md", paper.to_markdown(cells.reset_index()))
+        write_text_atomic(out / f"per_task_{suite}.tex", _styled_latex(cells, means, caption, f"tab:per_task_{suite}"))
+        write_text_atomic(out / f"per_task_{suite}.md", paper.to_markdown(cells.reset_index()))
         written += [out / f"per_task_{suite}.tex", learning_curves(runs, suite, out)]
     cells, means = summary_table(long)
     caption = ("Success rates (\\%) per task group (mean over the group's tasks that have runs) and their average "
                "$\\pm$ std over tasks; top-k protocol per seed (Section 4.1.1).")
-    paper.write_atomic(out / "summary.tex", _styled_latex(cells, means, caption, "tab:summary"))
-    paper.write_atomic(out / "summary.md", paper.to_markdown(cells.reset_index()))
+    write_text_atomic(out / "summary.tex", _styled_latex(cells, means, caption, "tab:summary"))
+    write_text_atomic(out / "summary.md", paper.to_markdown(cells.reset_index()))
     written.append(out / "summary.tex")
     print(paper.to_markdown(cells.reset_index()))
     print("wrote " + ", ".join(str(p) for p in written))

@@ -17,7 +17,7 @@ from harness.collect import collect
 from harness.demo_store import DemoDataset
 from harness.errors import HarnessError
 from harness.metrics import top_k_for_suite, top_k_success
-from harness.results_store import RunDir, now
+from harness.results_store import RunDir, now, write_atomic
 from harness.sampler import WindowSampler, WindowSpec, compute_stats
 from harness.suites.base import Suite
 
@@ -60,7 +60,7 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
     import torch
 
     from harness.evaluator import Evaluator
-    from harness.policy_factory import build_policy, policy_context
+    from harness.policy_factory import build_policy, context_for_dataset
     from harness.trainer import Trainer, seed_everything
 
     suite.check_task(task)
@@ -85,9 +85,7 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
     started = time.perf_counter()
     try:
         spec = WindowSpec(config.horizons["obs"], config.horizons["action"], config.horizons["pred"])
-        action_dim = dataset.arrays["action"].shape[1]
-        proprio_dim = dataset.arrays["proprio"].shape[1]
-        context = policy_context(config, action_dim, proprio_dim, suite.config.depth_range_m)
+        context = context_for_dataset(config, dataset, suite)
         seed_everything(seed)
         policy = build_policy(config, context)
         stats = compute_stats(dataset, tuple(k for k in policy.normalized_keys if k in dataset.arrays))
@@ -104,8 +102,8 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
         trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress)
         state = trainer.fit()
         weights = run_dir.path / "checkpoints" / "policy.pt"
-        torch.save(trainer.eval_policy().state_dict(), weights.with_suffix(".tmp"))
-        weights.with_suffix(".tmp").replace(weights)
+        final_state = trainer.eval_policy().state_dict()
+        write_atomic(weights, lambda tmp: torch.save(final_state, tmp))
         record.update({
             "status": "complete", "finished": now(), **policy_metrics(state.eval_history, suite.config.simulator),
             "parameters": sum(p.numel() for p in policy.parameters()),

@@ -10,7 +10,6 @@ evaluation twice.
 from __future__ import annotations
 
 import copy
-import os
 import random
 import time
 from collections.abc import Callable
@@ -24,7 +23,7 @@ from tqdm import tqdm
 
 from harness.budgets import TrainConfig
 from harness.errors import HarnessError
-from harness.results_store import write_jsonl_atomic
+from harness.results_store import write_atomic, write_jsonl_atomic
 from harness.sampler import WindowSampler
 
 
@@ -122,8 +121,6 @@ class Trainer:
 
     # --- checkpointing -------------------------------------------------------------------------
     def save(self) -> None:
-        path = self.run_dir.checkpoint
-        path.parent.mkdir(parents=True, exist_ok=True)
         payload = {
             "epoch": self.state.epoch, "step": self.state.step,
             "policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
@@ -132,9 +129,7 @@ class Trainer:
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
                     "loader": self.loader.generator.get_state()},
         }
-        tmp = path.with_name(f".{path.name}.tmp")
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
+        write_atomic(self.run_dir.checkpoint, lambda tmp: torch.save(payload, tmp))
         write_jsonl_atomic(self.run_dir.eval_log, self.state.eval_history)
         write_jsonl_atomic(self.run_dir.train_log, self.state.train_history)
 
