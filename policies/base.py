@@ -1,10 +1,10 @@
 """The interface every policy implements. Policies are pure models: they see tensors, never
-simulators or files; the harness builds them from a config dataclass and a `PolicyContext`."""
+simulators or files; the harness builds them from a config dataclass (its options checked against
+the dataclass fields) and a `PolicyContext`."""
 
 from __future__ import annotations
 
 import abc
-import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -29,24 +29,19 @@ class PolicyContext:
     diffusion: DiffusionConfig
 
 
-def build_config(config_class: type, values: dict[str, Any]):
-    """A config dataclass from a plain mapping; unknown keys are an error, (nested) lists become tuples."""
-    fields = {f.name: f for f in dataclasses.fields(config_class)}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ValueError(f"unknown {config_class.__name__} option(s): {', '.join(unknown)}; "
-                         f"known: {', '.join(fields)}")
-    return config_class(**{k: _tuples(v) for k, v in values.items()})
+@dataclass(frozen=True)
+class DataRequest:
+    """What a policy needs from its demo store before training, besides its training windows."""
 
-
-def _tuples(value: Any) -> Any:
-    return tuple(_tuples(v) for v in value) if isinstance(value, (list, tuple)) else value
+    # Low-dimensional keys whose per-dimension min/max/mean/std `fit_normalizer` receives.
+    stats_keys: tuple[str, ...] = ("action", "proprio")
+    # Image keys of which `fit_normalizer` receives a random sample of pixel values under "sample"
+    # (data-driven depth layerings such as H3DP's GMM variant).
+    pixel_sample_keys: tuple[str, ...] = ()
 
 
 class Policy(nn.Module, abc.ABC):
     config_class: ClassVar[type]
-    # Low-dimensional keys min-max normalised from dataset statistics.
-    normalized_keys: ClassVar[tuple[str, ...]] = ("action", "proprio")
     # Parameters the EMA copy takes from the live model instead of averaging (e.g. VQ codebooks,
     # whose restarted codes an average would blur into vectors no feature maps to).
     ema_excluded: ClassVar[tuple[str, ...]] = ()
@@ -58,6 +53,10 @@ class Policy(nn.Module, abc.ABC):
         super().__init__()
         self.config = config
         self.context = context
+
+    @property
+    def data_request(self) -> DataRequest:
+        return DataRequest()
 
     @property
     @abc.abstractmethod

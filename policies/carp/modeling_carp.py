@@ -1,9 +1,13 @@
 """CARP (Gong et al. 2024): a multi-scale action tokenizer, then a GPT that predicts its token maps
 coarse to fine, conditioned on the observation.
 
-Stage 1 (phase `tokenizer`): a 1-D conv VQ-VAE over the normalised action chunk. Its latent
-sequence (C x L, L = l_K) is quantised by VAR's residual scheme across temporal scales l_1..l_K (the
-quantiser H3DP uses for images, on a (1, L) map): token map r_k has l_k codes of one shared codebook.
+Stage 1 (phase `tokenizer`): as in CARP's code, one 1-D conv VQ-VAE per action dimension (run
+side by side as grouped convolutions), over the normalised action chunk. Each latent sequence
+(C x L, L = l_K) is quantised by VAR's residual scheme across temporal scales l_1..l_K (the quantiser
+H3DP uses for images, on a (1, L) map, with CARP's cosine code lookup, bicubic upsampling and
+phi(h) = 0.5 h + 0.5 conv(h)): token map r_k has l_k codes per dimension, each of that dimension's
+own codebook, ordered position-major (every dimension's code at a position, then the next one).
+`tokenizer: joint` is one VQ-VAE over all dimensions with one codebook (l_k codes per scale).
 
 Stage 2 (phase `policy`): with the tokenizer frozen, a transformer with adaptive layer norm (the
 observation embedding sets every block's shift, scale and gate) reads [start tokens from the
@@ -28,39 +32,54 @@ from policies.dp.modeling_dp import encode_observation
 
 
 class ResBlock1d(nn.Module):
-    def __init__(self, width: int):
+    def __init__(self, width: int, groups: int, norm_groups: int):
         super().__init__()
-        self.block = nn.Sequential(nn.GroupNorm(8, width), nn.SiLU(), nn.Conv1d(width, width, 3, 1, 1),
-                                   nn.GroupNorm(8, width), nn.SiLU(), nn.Conv1d(width, width, 3, 1, 1))
+        self.block = nn.Sequential(nn.GroupNorm(norm_groups, width), nn.SiLU(),
+                                   nn.Conv1d(width, width, 3, 1, 1, groups=groups),
+                                   nn.GroupNorm(norm_groups, width), nn.SiLU(),
+                                   nn.Conv1d(width, width, 3, 1, 1, groups=groups))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x + self.block(x)
 
 
 class ActionTokenizer(nn.Module):
-    """Action chunk (B, T_p, A) <-> K token maps (B, l_k) of one codebook."""
+    """Action chunk (B, T_p, A) <-> K token maps (B, l_k * G) of G VQ-VAEs: G = A per dimension (group g
+    encodes, quantises and decodes action dimension g alone), G = 1 joint."""
 
     def __init__(self, action_dim: int, horizon: int, config: CARPConfig):
         super().__init__()
-        width, channels = config.tokenizer_width, config.latent_dim
-        self.horizon, self.length, self.channels = horizon, config.scales[-1], channels
-        self.encoder = nn.Sequential(nn.Conv1d(action_dim, width, 3, 1, 1), ResBlock1d(width), ResBlock1d(width),
-                                     nn.GroupNorm(8, width), nn.SiLU(), nn.Conv1d(width, channels, 1))
-        self.quantizer = MultiScaleQuantizer(1, channels, config.codebook_size,
-                                             tuple((1, length) for length in config.scales), config.beta)
-        self.decoder = nn.Sequential(nn.Conv1d(channels, width, 3, 1, 1), ResBlock1d(width), ResBlock1d(width),
-                                     nn.GroupNorm(8, width), nn.SiLU(), nn.Conv1d(width, action_dim, 3, 1, 1))
+        per_dimension = config.tokenizer == "per_dimension"
+        g = action_dim if per_dimension else 1
+        inputs = 1 if per_dimension else action_dim  # action channels each VQ-VAE reads
+        # Per dimension, each VQ-VAE normalises over all its channels (CARP's GroupNorm num_groups = 1).
+        norm = g if per_dimension else 8
+        width, channels = g * config.tokenizer_width, g * config.latent_dim
+        self.groups, self.horizon, self.length, self.channels = g, horizon, config.scales[-1], config.latent_dim
+        encoder = [nn.Conv1d(g * inputs, width, 3, 1, 1, groups=g), ResBlock1d(width, g, norm),
+                   ResBlock1d(width, g, norm), nn.GroupNorm(norm, width), nn.SiLU(),
+                   nn.Conv1d(width, channels, 1, groups=g)]
+        decoder = [nn.Conv1d(channels, width, 3, 1, 1, groups=g), ResBlock1d(width, g, norm),
+                   ResBlock1d(width, g, norm), nn.GroupNorm(norm, width), nn.SiLU(),
+                   nn.Conv1d(width, g * inputs, 3, 1, 1, groups=g)]
+        if per_dimension:  # CARP's quant_conv and post_quant_conv on either side of the quantiser
+            encoder.append(nn.Conv1d(channels, channels, 3, 1, 1, groups=g))
+            decoder.insert(0, nn.Conv1d(channels, channels, 3, 1, 1, groups=g))
+        self.encoder, self.decoder = nn.Sequential(*encoder), nn.Sequential(*decoder)
+        self.quantizer = MultiScaleQuantizer(g, config.latent_dim, config.codebook_size,
+                                             tuple((1, length) for length in config.scales), config.beta,
+                                             config.code_similarity, config.upsample, config.phi_ratio)
 
     def _latent(self, actions: torch.Tensor) -> torch.Tensor:
-        """(B, T_p, A) -> (B, 1, C, 1, L), the quantiser's (groups, channels, h, w) layout."""
+        """(B, T_p, A) -> (B, G, C, 1, L), the quantiser's (groups, channels, h, w) layout."""
         latent = self.encoder(actions.transpose(1, 2))
         if latent.shape[-1] != self.length:
             latent = F.interpolate(latent, size=self.length, mode="linear", align_corners=False)
-        return latent.view(actions.shape[0], 1, self.channels, 1, self.length)
+        return latent.view(actions.shape[0], self.groups, self.channels, 1, self.length)
 
     def decode_latent(self, latent: torch.Tensor) -> torch.Tensor:
-        """f̂ (B, 1, C, 1, L) -> actions (B, T_p, A)."""
-        sequence = latent.view(latent.shape[0], self.channels, self.length)
+        """f̂ (B, G, C, 1, L) -> actions (B, T_p, A)."""
+        sequence = latent.reshape(latent.shape[0], self.groups * self.channels, self.length)
         if self.length != self.horizon:
             sequence = F.interpolate(sequence, size=self.horizon, mode="linear", align_corners=False)
         return self.decoder(sequence).transpose(1, 2)
@@ -70,17 +89,25 @@ class ActionTokenizer(nn.Module):
         out = self.quantizer(self._latent(actions))
         reconstruction = self.decode_latent(out.features[-1])
         mse = F.mse_loss(reconstruction, actions)
-        return reconstruction, mse + out.consistency, {"reconstruction_mse": float(mse.detach()), **out.usage}
+        # CARP (like VAR) averages the codebook and commitment terms over the scales (summed over dimensions).
+        vq_loss = out.consistency / len(self.quantizer.scales)
+        return reconstruction, mse + vq_loss, {"reconstruction_mse": float(mse.detach()), **out.usage}
 
     @torch.no_grad()
     def tokenize(self, actions: torch.Tensor) -> list[torch.Tensor]:
-        """(B, T_p, A) -> [r_1 .. r_K], each (B, l_k) code indices."""
-        return [index.flatten(1) for index in self.quantizer(self._latent(actions)).indices]
+        """(B, T_p, A) -> [r_1 .. r_K], each (B, l_k * G) code indices, position-major."""
+        return [index.flatten(2).transpose(1, 2).flatten(1) for index in self.quantizer(self._latent(actions)).indices]
 
     def refine(self, k: int, tokens: torch.Tensor) -> torch.Tensor:
-        """Scale k's tokens (B, l_k) -> their contribution to f̂ (B, 1, C, 1, L)."""
-        return self.quantizer.refine(k, self.quantizer.lookup(tokens.view(tokens.shape[0], 1, 1, -1)),
-                                     (1, self.length))
+        """Scale k's tokens (B, l_k * G) -> their contribution to f̂ (B, G, C, 1, L)."""
+        index = tokens.view(tokens.shape[0], -1, self.groups).transpose(1, 2).unsqueeze(2)  # (B, G, 1, l_k)
+        return self.quantizer.refine(k, self.quantizer.lookup(index), (1, self.length))
+
+    def resize(self, latent: torch.Tensor, length: int) -> torch.Tensor:
+        """f̂ (B, G, C, 1, L) area-resized to `length` -> (B, length * G, C), position-major like the tokens."""
+        b = latent.shape[0]
+        sequence = F.interpolate(latent.reshape(b, self.groups * self.channels, -1), size=length, mode="area")
+        return sequence.view(b, self.groups, self.channels, length).permute(0, 3, 1, 2).reshape(b, -1, self.channels)
 
 
 class AdaLNBlock(nn.Module):
@@ -150,8 +177,10 @@ class CARPPolicy(Policy):
         self.encoder = make_encoder(config.encoder, 3, config.feature_dim, config.encoder_channels)
         proprio = context.proprio_dim if config.use_proprio else 0
         self.tokenizer = ActionTokenizer(context.action_dim, context.pred_horizon, config)
+        # The transformer's scale k is l_k positions of G tokens each.
+        self.token_lengths = tuple(length * self.tokenizer.groups for length in config.scales)
         self.transformer = CoarseToFineTransformer(context.obs_horizon * (config.feature_dim + proprio),
-                                                   config.latent_dim, config.scales, config)
+                                                   config.latent_dim, self.token_lengths, config)
         self.normalizer = Normalizer({"action": context.action_dim, "proprio": context.proprio_dim})
         self.phase = "tokenizer"
         # The transformer learns the live tokenizer's codes: the EMA copy must decode with those too.
@@ -184,16 +213,12 @@ class CARPPolicy(Policy):
                                   self.config.use_proprio, self.context.depth_range_m)
 
     def scale_inputs(self, tokens: list[torch.Tensor]) -> list[torch.Tensor]:
-        """Teacher forcing: [r_1 .. r_{K-1}] -> f̂_1 .. f̂_{K-1} resized to l_2 .. l_K, each (B, l_k, C)."""
+        """Teacher forcing: [r_1 .. r_{K-1}] -> f̂_1 .. f̂_{K-1} resized to l_2 .. l_K, each (B, l_k * G, C)."""
         accumulated, inputs = 0.0, []
         for k, (index, length) in enumerate(zip(tokens, self.config.scales[1:len(tokens) + 1], strict=True)):
             accumulated = accumulated + self.tokenizer.refine(k, index)
-            inputs.append(self._resize(accumulated, length))
+            inputs.append(self.tokenizer.resize(accumulated, length))
         return inputs
-
-    def _resize(self, latent: torch.Tensor, length: int) -> torch.Tensor:
-        sequence = latent.view(latent.shape[0], self.config.latent_dim, -1)
-        return F.interpolate(sequence, size=length, mode="area").transpose(1, 2)
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
         actions = self.normalizer.normalize("action", batch["action"].float())
@@ -222,12 +247,12 @@ class CARPPolicy(Policy):
         """Decode r_1 .. r_K coarse to fine -> (token maps, f̂_K)."""
         observation = self.encode(obs)
         accumulated, inputs, tokens = 0.0, [], []
-        for k, length in enumerate(self.config.scales):
+        for k, length in enumerate(self.token_lengths):
             logits = self.transformer(observation, inputs)[:, -length:]
             tokens.append(self._pick(logits, generator))
             accumulated = accumulated + self.tokenizer.refine(k, tokens[-1])
             if k + 1 < len(self.config.scales):
-                inputs.append(self._resize(accumulated, self.config.scales[k + 1]))
+                inputs.append(self.tokenizer.resize(accumulated, self.config.scales[k + 1]))
         return tokens, accumulated
 
     @torch.no_grad()

@@ -3,12 +3,20 @@
 The paper's schedule (Appendix A, alpha_t = f(t)/f(0) with f(t) = cos^2(pi/2 (t/T + s)/(1 + s))) is
 diffusers' ``squaredcos_cap_v2`` (Nichol & Dhariwal's cosine schedule, betas capped at 0.999).
 DDIM with eta = 0 is the paper's sigma_t = 0 ODE; DDPM is its VP-SDE sampler.
+
+The reverse process runs from a^T to a^0 (Section 3.3). diffusers indexes timesteps 0..T-1, its
+index i being the paper's t = i + 1, and its default "leading" spacing starts below T-1 (T = 50 with
+20 steps visits 38, 36, .., 0: the first step already sees a partly denoised chunk, though sampling
+starts from pure noise). We visit n timesteps evenly spaced from T-1 down to 0 ("linspace"): the
+first step sees the pure noise a^T, the last one, at t = 0, lands on a^0 (alpha = 1), and every stage
+of H3DP's hierarchical generation gets its share of the n steps, the finest stage the last one.
 """
 
 from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -23,10 +31,16 @@ class DiffusionConfig:
     prediction_type: str = "epsilon"  # epsilon | sample
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample: bool = True
+    # linspace (n steps from T-1 to 0) | trailing (T-1 first, then every T/n down to T/n - 1, whose step
+    # lands on a^0) | leading (diffusers' default, what Diffusion Policy's and DP3's code run: starts
+    # at T - T/n, e.g. 38 of 0..49)
+    timestep_spacing: str = "linspace"
 
     def __post_init__(self):
         if self.sampler not in ("ddim", "ddpm"):
             raise ValueError(f"sampler must be ddim or ddpm, got {self.sampler!r}")
+        if self.timestep_spacing not in ("trailing", "linspace", "leading"):
+            raise ValueError(f"timestep_spacing must be trailing, linspace or leading, got {self.timestep_spacing!r}")
         if self.prediction_type not in ("epsilon", "sample"):
             raise ValueError(f"prediction_type must be epsilon or sample, got {self.prediction_type!r}")
         if not 1 <= self.inference_timesteps <= self.train_timesteps:
@@ -34,13 +48,50 @@ class DiffusionConfig:
 
 
 def make_scheduler(config: DiffusionConfig):
-    from diffusers import DDIMScheduler, DDPMScheduler
+    from diffusers import DDPMScheduler
 
     common = dict(num_train_timesteps=config.train_timesteps, beta_schedule=config.beta_schedule,
-                  clip_sample=config.clip_sample, prediction_type=config.prediction_type)
+                  clip_sample=config.clip_sample, prediction_type=config.prediction_type,
+                  timestep_spacing=config.timestep_spacing)
     if config.sampler == "ddim":
-        return DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0)
+        return _grid_ddim_scheduler_class()(**common, set_alpha_to_one=True, steps_offset=0)
+    # DDPM already steps to the next timestep of its grid (DDPMScheduler.previous_timestep).
     return DDPMScheduler(**common, variance_type="fixed_small")
+
+
+@functools.cache  # diffusers loads in ~1.5 s: imported on first use, the class built once
+def _grid_ddim_scheduler_class():
+    from diffusers import DDIMScheduler
+    from diffusers.schedulers.scheduling_ddim import DDIMSchedulerOutput
+
+    class GridDDIMScheduler(DDIMScheduler):
+        """diffusers' DDIM with sigma_t = 0, stepping from each visited timestep to the next one visited.
+
+        diffusers steps from t to t - T // n, the next visited timestep only on an evenly spaced grid;
+        a grid from T-1 to 0 is rarely even (T = 50, n = 20: steps of 2 and 3), and stepping to a
+        timestep the sampler never visits would hand the next step a chunk at the wrong noise level.
+        The update is diffusers' own for eta = 0 (x_0 clipped when clip_sample, epsilon kept as
+        predicted), with the previous timestep read from the grid; after the last one alpha = 1 (a^0).
+        """
+
+        def step(self, model_output: torch.Tensor, timestep, sample: torch.Tensor,
+                 generator: torch.Generator | None = None) -> DDIMSchedulerOutput:
+            t = int(timestep)
+            later = self.timesteps[self.timesteps < t]  # the grid descends
+            alpha = self.alphas_cumprod[t]
+            alpha_prev = self.alphas_cumprod[int(later[0])] if len(later) else self.final_alpha_cumprod
+            if self.config.prediction_type == "epsilon":
+                epsilon = model_output
+                original = (sample - (1 - alpha).sqrt() * epsilon) / alpha.sqrt()
+            else:
+                original = model_output
+                epsilon = (sample - alpha.sqrt() * original) / (1 - alpha).sqrt()
+            if self.config.clip_sample:
+                original = original.clamp(-self.config.clip_sample_range, self.config.clip_sample_range)
+            prev_sample = alpha_prev.sqrt() * original + (1 - alpha_prev).sqrt() * epsilon
+            return DDIMSchedulerOutput(prev_sample=prev_sample, pred_original_sample=original)
+
+    return GridDDIMScheduler
 
 
 def diffusion_loss(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], actions: torch.Tensor,

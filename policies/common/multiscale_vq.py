@@ -13,6 +13,10 @@ The residual is taken on sg(f_m), as in VAR: codebooks and refiners learn from t
 (Eq. 3), while features handed to the policy are f̂_k + f_m - sg(f_m): their value is f̂_k and
 their gradient reaches the encoders too (straight-through), so the diffusion loss through f̂_K
 trains the whole hierarchy (Eq. 5).
+
+Three choices differ between the two users; the defaults are H3DP's (Eq. 2 and Appendix B): the L2
+nearest code, bilinear upsampling and phi = a 3x3 conv. CARP's code looks codes up by cosine
+similarity, upsamples bicubically and mixes phi(h) = (1 - r) h + r conv(h) with r = 0.5.
 """
 
 from __future__ import annotations
@@ -40,9 +44,14 @@ class MultiScaleQuantizer(nn.Module):
     DEAD_FRACTION = 0.03  # a code is dead when its usage share falls below 3% of the uniform 1/V
 
     def __init__(self, layers: int, channels: int, codebook_size: int, scales: tuple[tuple[int, int], ...],
-                 beta: float):
+                 beta: float, similarity: str = "l2", upsample: str = "bilinear", phi_ratio: float = 1.0):
         super().__init__()
+        if similarity not in ("l2", "cosine"):
+            raise ValueError(f"similarity must be l2 or cosine, got {similarity!r}")
+        if upsample not in ("bilinear", "bicubic"):
+            raise ValueError(f"upsample must be bilinear or bicubic, got {upsample!r}")
         self.layers, self.channels, self.scales, self.beta = layers, channels, tuple(scales), beta
+        self.similarity, self.upsample, self.phi_ratio = similarity, upsample, phi_ratio
         self.codebooks = nn.Parameter(torch.randn(layers, codebook_size, channels) / channels ** 0.5)
         self.register_buffer("code_usage", torch.full((layers, codebook_size), 1.0 / codebook_size))
         self.register_buffer("initialised", torch.tensor(False))
@@ -51,11 +60,17 @@ class MultiScaleQuantizer(nn.Module):
                                        for _ in self.scales])
 
     def quantize(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """x (B, M, C, h, w) -> (nearest codebook vectors, same shape; indices (B, M, h, w)), Eq. 2."""
+        """x (B, M, C, h, w) -> (nearest codebook vectors, same shape; indices (B, M, h, w)): the L2
+        nearest code (Eq. 2) or the code of highest cosine similarity, in each layer's own codebook."""
         b, m, c, h, w = x.shape
-        vectors = x.permute(1, 0, 3, 4, 2).reshape(m, -1, c)  # (M, B*h*w, C)
-        distances = torch.cdist(vectors.detach(), self.codebooks.detach())  # L2, per layer's own codebook
-        index = distances.argmin(-1).view(m, b, h, w).transpose(0, 1)
+        vectors = x.detach().permute(1, 0, 3, 4, 2).reshape(m, -1, c)  # (M, B*h*w, C)
+        codebooks = self.codebooks.detach()
+        if self.similarity == "cosine":
+            similarity = torch.bmm(F.normalize(vectors, dim=-1), F.normalize(codebooks, dim=-1).transpose(1, 2))
+            index = similarity.argmax(-1)
+        else:
+            index = torch.cdist(vectors, codebooks).argmin(-1)
+        index = index.view(m, b, h, w).transpose(0, 1)
         return self.lookup(index), index
 
     def lookup(self, index: torch.Tensor) -> torch.Tensor:
@@ -66,10 +81,13 @@ class MultiScaleQuantizer(nn.Module):
         return codes.view(m, b, h, w, self.channels).permute(1, 0, 4, 2, 3)
 
     def refine(self, k: int, codes: torch.Tensor, out_size: tuple[int, int]) -> torch.Tensor:
-        """Scale k's codes (B, M, C, h_k, w_k) -> its step phi_k(up(z)) at the finest size (B, M, C, h_K, w_K)."""
+        """Scale k's codes (B, M, C, h_k, w_k) -> its step phi_k(up(z)) at the finest size (B, M, C, h_K, w_K),
+        phi_k(h) = (1 - r) h + r conv_k(h) (r = 1: the conv alone)."""
         b, m, c = codes.shape[:3]
-        upsampled = F.interpolate(codes.flatten(0, 1), size=out_size, mode="bilinear", align_corners=False)
-        return self.refiners[k](upsampled.reshape(b, m * c, *out_size)).view(b, m, c, *out_size)
+        upsampled = F.interpolate(codes.flatten(0, 1), size=out_size, mode=self.upsample, align_corners=False)
+        upsampled = upsampled.reshape(b, m * c, *out_size)
+        step = (1.0 - self.phi_ratio) * upsampled + self.phi_ratio * self.refiners[k](upsampled)
+        return step.view(b, m, c, *out_size)
 
     def decode(self, indices: list[torch.Tensor], out_size: tuple[int, int]) -> list[torch.Tensor]:
         """Token maps of scales 1..k -> [f̂_1 .. f̂_k] (what the features quantise to, from codes alone)."""

@@ -8,7 +8,8 @@ from torch import nn
 
 
 class Normalizer(nn.Module):
-    # Dimensions whose range is below this are left centred, not blown up.
+    # Diffusion Policy's "limits" normaliser: a dimension whose range is below this is constant; it is
+    # shifted to 0 (the middle of [-1, 1]) with unit scale rather than blown up.
     MIN_RANGE = 1e-4
 
     def __init__(self, dims: dict[str, int]):
@@ -22,9 +23,11 @@ class Normalizer(nn.Module):
         for key in self.keys:
             low = torch.as_tensor(stats[key]["min"], dtype=torch.float32)
             high = torch.as_tensor(stats[key]["max"], dtype=torch.float32)
-            span = (high - low).clamp_min(self.MIN_RANGE)
-            getattr(self, f"{key}_scale").copy_(2.0 / span)
-            getattr(self, f"{key}_offset").copy_(-1.0 - 2.0 * low / span)
+            span = high - low
+            constant = span < self.MIN_RANGE
+            scale = torch.where(constant, torch.ones_like(span), 2.0 / span.clamp_min(self.MIN_RANGE))
+            getattr(self, f"{key}_scale").copy_(scale)
+            getattr(self, f"{key}_offset").copy_(torch.where(constant, -low, -1.0 - scale * low))
 
     def normalize(self, key: str, x: torch.Tensor) -> torch.Tensor:
         return x * getattr(self, f"{key}_scale") + getattr(self, f"{key}_offset")

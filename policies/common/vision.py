@@ -1,6 +1,11 @@
 """Image encoders and augmentation. torchvision is not used (its PyPI build does not load beside
 the CPU torch wheel), so the ResNet-18 is written out: the standard BasicBlock layout with
-GroupNorm in place of BatchNorm, as Diffusion Policy does for EMA-friendly training."""
+GroupNorm in place of BatchNorm, as Diffusion Policy does for EMA-friendly training.
+
+Both encoders are Diffusion Policy's image pipeline around their backbone: images come in [0, 1]
+and are mapped to [-1, 1], the range Diffusion Policy's image normaliser gives them, and features
+leave through robomimic's VisualCore head: spatial-softmax keypoints, flattened, then a linear layer
+to the feature size."""
 
 from __future__ import annotations
 
@@ -53,6 +58,27 @@ class SpatialSoftmax(nn.Module):
         return torch.cat([expected_x, expected_y], dim=-1)
 
 
+# robomimic's SpatialSoftmax num_kp in Diffusion Policy's image encoder.
+KEYPOINTS = 32
+
+
+class KeypointHead(nn.Module):
+    """robomimic's VisualCore after the backbone: SpatialSoftmax keypoints, flattened, then Linear."""
+
+    def __init__(self, in_channels: int, feature_dim: int, keypoints: int = KEYPOINTS):
+        super().__init__()
+        self.keypoints = SpatialSoftmax(in_channels, keypoints)
+        self.linear = nn.Linear(2 * keypoints, feature_dim)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear(self.keypoints(x))
+
+
+def image_range(images: torch.Tensor) -> torch.Tensor:
+    """[0, 1] -> [-1, 1], Diffusion Policy's image range normaliser."""
+    return images * 2.0 - 1.0
+
+
 class ResNet18Encoder(nn.Module):
     def __init__(self, in_channels: int, feature_dim: int = 64):
         super().__init__()
@@ -63,15 +89,17 @@ class ResNet18Encoder(nn.Module):
             layers += [BasicBlock(channels, out_channels, stride), BasicBlock(out_channels, out_channels, 1)]
             channels = out_channels
         self.layers = nn.Sequential(*layers)
-        self.pool = SpatialSoftmax(512, feature_dim // 2)
+        self.pool = KeypointHead(512, feature_dim)
         self.out_dim = feature_dim
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.pool(self.layers(self.stem(images)))
+        """(N, C, H, W) in [0, 1] -> (N, feature_dim)."""
+        return self.pool(self.layers(self.stem(image_range(images))))
 
 
 class LightConvEncoder(nn.Module):
-    """A few strided convolutions and a spatial softmax: ~0.06-0.3M parameters, for CPU budgets."""
+    """A few strided convolutions in place of the ResNet-18 (~0.06-0.3M parameters, for CPU budgets),
+    with the same input range and keypoint head."""
 
     def __init__(self, in_channels: int, feature_dim: int = 64, channels: tuple[int, ...] = (16, 32, 64, 64)):
         super().__init__()
@@ -81,11 +109,12 @@ class LightConvEncoder(nn.Module):
                        nn.Mish()]
             previous = width
         self.layers = nn.Sequential(*layers)
-        self.pool = SpatialSoftmax(previous, feature_dim // 2)
+        self.pool = KeypointHead(previous, feature_dim)
         self.out_dim = feature_dim
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.pool(self.layers(images))
+        """(N, C, H, W) in [0, 1] -> (N, feature_dim)."""
+        return self.pool(self.layers(image_range(images)))
 
 
 ENCODERS = {"resnet18": ResNet18Encoder, "light": LightConvEncoder}
