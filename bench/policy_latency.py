@@ -23,14 +23,20 @@ import torch
 
 from harness.budgets import parse_options, resolve, with_options
 from harness.policy_factory import build_policy, policy_context
+from harness.suites.base import SuiteConfig
+
+# The suite whose depth range the policies are built for and the synthetic depth is drawn from.
+SUITE = SuiteConfig.packaged("metaworld")
 
 
 def synthetic_batch(config, batch_size: int) -> dict[str, torch.Tensor]:
     h, w = config.image_size
-    t_o, t_p = config.horizons["obs"], config.horizons["pred"]
+    t_o, t_p = config.horizons.obs_horizon, config.horizons.pred_horizon
+    d_min, d_max = SUITE.depth_range_m
     points = torch.rand(batch_size, t_o, 512, 3)
     return {"rgb": torch.randint(0, 255, (batch_size, t_o, h, w, 3), dtype=torch.uint8),
-            "depth": 1 + torch.rand(batch_size, t_o, h, w), "proprio": torch.randn(batch_size, t_o, 4),
+            "depth": d_min + (d_max - d_min) * torch.rand(batch_size, t_o, h, w),
+            "proprio": torch.randn(batch_size, t_o, 4),
             "point_cloud_ideal": points, "point_cloud_no_ideal": points,
             "action": torch.rand(batch_size, t_p, 4) * 2 - 1}
 
@@ -48,7 +54,7 @@ def median_seconds(fn, repeats: int) -> float:
 def model_latency(budget: str, policy_name: str, repeats: int, train: bool = True,
                   options: dict | None = None) -> tuple[float, float, int]:
     config = with_options(resolve(budget, "metaworld", policy_name), options or {})
-    policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+    policy = build_policy(config, policy_context(config, SUITE, 4, 4))
     policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
     if policy.training_phases:
         policy.set_phase(policy.training_phases[-1])
@@ -70,9 +76,9 @@ def model_latency(budget: str, policy_name: str, repeats: int, train: bool = Tru
 
 def data_wait_share(dataset_path: str, policy_name: str, steps: int) -> tuple[float, float]:
     """Share of trainer step time spent waiting for batches, lazily from disk and from RAM."""
-    from harness.demo_store import DemoDataset
-    from harness.sampler import WindowSampler, WindowSpec
-    from harness.trainer import WindowDataset
+    from harness.data.demo_store import DemoDataset
+    from harness.data.sampler import WindowSampler
+    from harness.train.trainer import WindowDataset
 
     config = resolve("cpu", "metaworld", policy_name)
     shares = []
@@ -82,10 +88,10 @@ def data_wait_share(dataset_path: str, policy_name: str, steps: int) -> tuple[fl
             dataset.load_into_memory(1 << 40)
         if tuple(dataset.arrays["rgb"].shape[1:3]) != tuple(config.image_size):
             raise SystemExit(f"--data must hold {config.image_size} images (the cpu budget's)")
-        policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+        policy = build_policy(config, policy_context(config, SUITE, 4, 4))
         policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
         optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
-        loader = torch.utils.data.DataLoader(WindowDataset(WindowSampler(dataset, WindowSpec(2, 2, 4),
+        loader = torch.utils.data.DataLoader(WindowDataset(WindowSampler(dataset, config.horizons,
                                                                          policy.obs_keys)),
                                              batch_size=config.train.batch_size, shuffle=True)
         waited = computed = 0.0

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from harness import registry
-from harness.collect import collect
+from harness.data.collect import collect
 
 
 def frames_per_second(env, frames: int, render: bool) -> float:

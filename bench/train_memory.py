@@ -15,10 +15,11 @@ import resource
 import torch
 
 from harness.budgets import resolve
-from harness.demo_store import DemoDataset
+from harness.data.demo_store import DemoDataset
+from harness.data.sampler import WindowSampler, compute_stats
 from harness.policy_factory import build_policy, policy_context
-from harness.sampler import WindowSampler, WindowSpec, compute_stats
-from harness.trainer import WindowDataset
+from harness.suites.base import SuiteConfig
+from harness.train.trainer import WindowDataset
 
 
 def main() -> None:
@@ -31,11 +32,11 @@ def main() -> None:
     dataset = DemoDataset(args.data)
     config = resolve("cpu", "metaworld", args.policy)
     config = dataclasses.replace(config, image_size=tuple(dataset.arrays["rgb"].shape[1:3]))
-    policy = build_policy(config, policy_context(config, 4, 4, (1.4, 2.6)))
+    policy = build_policy(config, policy_context(config, SuiteConfig.packaged("metaworld"), 4, 4))
     policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
     if not args.lazy:
         dataset.load_into_memory(1 << 40)
-    loader = torch.utils.data.DataLoader(WindowDataset(WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys)),
+    loader = torch.utils.data.DataLoader(WindowDataset(WindowSampler(dataset, config.horizons, policy.obs_keys)),
                                          batch_size=config.train.batch_size, shuffle=True)
     optimizer = torch.optim.AdamW(policy.parameters(), lr=1e-4)
     steps = 0

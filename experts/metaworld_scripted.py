@@ -7,11 +7,9 @@ import warnings
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.registry import register_expert
 from harness.suites.metaworld import import_metaworld
 
 
-@register_expert("metaworld-scripted")
 class MetaWorldScriptedExpert:
     """Meta-World's scripted policy for the task (acts on the simulator state)."""
 

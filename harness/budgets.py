@@ -19,9 +19,39 @@ from typing import Any
 
 import yaml
 
+from harness.devices import PRECISIONS
 from harness.errors import HarnessError
+from harness.schema import check_path_name, from_mapping
+from harness.seeding import MAX_SEED
 
 BUDGET_NAMES = ("smoke", "cpu", "paper")
+
+
+@dataclass(frozen=True)
+class WindowSpec:
+    """The horizons of Section 3: T_o observations in, T_p actions predicted, T_a of them executed."""
+
+    obs_horizon: int  # T_o
+    action_horizon: int  # T_a
+    pred_horizon: int  # T_p
+
+    def __post_init__(self):
+        if not (1 <= self.obs_horizon <= self.pred_horizon and 1 <= self.action_horizon):
+            raise HarnessError(f"bad horizons T_o={self.obs_horizon}, T_a={self.action_horizon}, "
+                               f"T_p={self.pred_horizon}: need 1 <= T_o <= T_p and T_a >= 1")
+        if self.obs_horizon - 1 + self.action_horizon > self.pred_horizon:
+            raise HarnessError(f"T_o - 1 + T_a = {self.obs_horizon - 1 + self.action_horizon} exceeds "
+                               f"T_p = {self.pred_horizon}: executed actions must lie in the prediction")
+
+    @classmethod
+    def from_budget(cls, horizons: dict[str, int], where: str) -> WindowSpec:
+        """A budget's `horizons: {obs, action, pred}` block."""
+        if not isinstance(horizons, dict) or set(horizons) != {"obs", "action", "pred"}:
+            raise HarnessError(f"{where}: horizons needs exactly obs, action and pred")
+        return cls(horizons["obs"], horizons["action"], horizons["pred"])
+
+    def to_budget(self) -> dict[str, int]:
+        return {"obs": self.obs_horizon, "action": self.action_horizon, "pred": self.pred_horizon}
 
 
 @dataclass(frozen=True)
@@ -33,7 +63,7 @@ class TrainConfig:
     weight_decay: float
     lr_schedule: str  # cosine | one_cycle | constant
     warmup_steps: int
-    grad_clip: float
+    grad_clip: float | None  # None: no clipping
     ema: bool
     eval_every_epochs: int
     checkpoint_every_epochs: int
@@ -45,8 +75,25 @@ class TrainConfig:
     # Policies trained in phases (CARP: tokenizer, then transformer) list them in order, each
     # {name, epochs}; `epochs` is then their sum. Empty: one phase of `epochs`.
     phases: tuple[dict[str, Any], ...] = ()
+    # Autocast precision of the forward pass (fp32 | bf16 | fp16); weights, loss and EMA stay fp32.
+    precision: str = "fp32"
+
+    def evaluation_epochs(self) -> list[int]:
+        """The epochs evaluated during training (epoch 0, the untrained floor, aside): every
+        `eval_every_epochs` and the last, within the last phase (earlier phases cannot act yet)."""
+        first = self.epochs - int(self.phases[-1]["epochs"]) + 1 if self.phases else 1
+        return [e for e in range(first, self.epochs + 1) if e % self.eval_every_epochs == 0 or e == self.epochs]
 
     def __post_init__(self):
+        _at_least(self, epochs=1, batch_size=1, eval_every_epochs=1, checkpoint_every_epochs=1, num_workers=0,
+                  warmup_steps=0)
+        _positive(self, lr=self.lr)
+        if self.grad_clip is not None:
+            _positive(self, grad_clip=self.grad_clip)
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
         for phase in self.phases:
             if not isinstance(phase, dict) or set(phase) != {"name", "epochs"}:
                 raise HarnessError(f"train.phases: each phase needs exactly `name` and `epochs`, got {phase!r}")
@@ -58,8 +105,13 @@ class TrainConfig:
 class EvalConfig:
     episodes: int
     workers: int
-    max_episode_steps: int | None
+    max_episode_steps: int | None  # None: the suite's protocol cap; a budget may lower it
     videos: int
+
+    def __post_init__(self):
+        _at_least(self, episodes=1, workers=1, videos=0)
+        if self.max_episode_steps is not None:
+            _at_least(self, max_episode_steps=1)
 
 
 @dataclass(frozen=True)
@@ -70,14 +122,26 @@ class RunConfig:
     demo_seed: int
     demos: int
     image_size: tuple[int, int]
-    horizons: dict[str, int]
+    horizons: WindowSpec
     train: TrainConfig
     eval: EvalConfig
     diffusion: dict[str, Any]
     policy_options: dict[str, Any] = field(default_factory=dict)
+    # The suite camera the demos are rendered from and the policy is evaluated with (None: the
+    # suite's default). Part of the config hash: every method of a comparison sees one camera.
+    camera: str | None = None
+
+    def __post_init__(self):
+        check_path_name(self.budget, "budget name")
+        _at_least(self, demos=1, demo_seed=0)
+        if self.demo_seed > MAX_SEED:
+            raise ValueError(f"demo_seed must be at most {MAX_SEED}, got {self.demo_seed}")
+        if len(self.image_size) != 2 or min(self.image_size) < 8:
+            raise ValueError(f"image_size must be [height, width], each at least 8, got {list(self.image_size)}")
 
     def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """JSON form; horizons as the budget writes them, so config hashes stay comparable."""
+        return json.loads(json.dumps({**dataclasses.asdict(self), "horizons": self.horizons.to_budget()}))
 
     def hash(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
@@ -85,9 +149,27 @@ class RunConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any], where: str = "run config") -> RunConfig:
         """The inverse of `to_dict` (a run record's `config`)."""
-        values = {**values, "train": _typed(TrainConfig, values["train"], f"{where}: train"),
-                  "eval": _typed(EvalConfig, values["eval"], f"{where}: eval")}
-        return _typed(cls, values, where)
+        values = {**values, "train": from_mapping(TrainConfig, values["train"], f"{where}: train"),
+                  "eval": from_mapping(EvalConfig, values["eval"], f"{where}: eval"),
+                  "horizons": WindowSpec.from_budget(values["horizons"], f"{where}: horizons")}
+        return from_mapping(cls, values, where)
+
+
+LR_SCHEDULES = ("cosine", "one_cycle", "constant")
+
+
+def _at_least(config, **minimums: int) -> None:
+    """Range checks of integer settings (types are checked by schema.from_mapping first)."""
+    for key, minimum in minimums.items():
+        value = getattr(config, key)
+        if value < minimum:
+            raise ValueError(f"{key} must be at least {minimum}, got {value}")
+
+
+def _positive(config, **values: float) -> None:
+    for key, value in values.items():
+        if not value > 0:
+            raise ValueError(f"{key} must be positive, got {value}")
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -100,25 +182,17 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def _typed(cls: type, values: dict[str, Any], where: str):
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise HarnessError(f"{where}: unknown key(s) {', '.join(unknown)}")
-    required = [f.name for f in dataclasses.fields(cls)
-                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING]
-    missing = sorted(set(required) - set(values))
-    if missing:
-        raise HarnessError(f"{where}: missing key(s) {', '.join(missing)}")
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-
-
 def load_budget(name_or_path: str) -> dict[str, Any]:
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml"):
         if not path.exists():
             raise HarnessError(f"budget file {path} does not exist")
-        text, source = path.read_text(), str(path)
+        try:
+            text, source = path.read_text(encoding="utf-8"), str(path)
+        except UnicodeDecodeError as exc:
+            raise HarnessError(f"budget file {path} is not UTF-8 text") from exc
+        except OSError as exc:
+            raise HarnessError(f"budget file {path} cannot be read ({exc.strerror})") from exc
     elif name_or_path in BUDGET_NAMES:
         text = (resources.files("harness") / "configs" / "budgets" / f"{name_or_path}.yaml").read_text()
         source = f"budget {name_or_path}"
@@ -173,18 +247,24 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
     if variant is not None:
         policy_options = {**budget_policies.get(variant["policy"], {}), **variant.get("options", {})}
     try:
-        train = _typed(TrainConfig, merged.pop("train"), f"{source}: train")
-        evaluation = _typed(EvalConfig, merged.pop("eval"), f"{source}: eval")
-        horizons = merged.pop("horizons")
-        if set(horizons) != {"obs", "action", "pred"}:
-            raise HarnessError(f"{source}: horizons needs obs, action and pred")
-        return _typed(RunConfig, {"budget": raw["name"], "suite": suite, "policy": policy, "train": train,
+        train = from_mapping(TrainConfig, merged.pop("train"), f"{source}: train")
+        evaluation = from_mapping(EvalConfig, merged.pop("eval"), f"{source}: eval")
+        horizons = WindowSpec.from_budget(merged.pop("horizons"), source)
+        return from_mapping(RunConfig, {"budget": raw["name"], "suite": suite, "policy": policy, "train": train,
                                   "eval": evaluation, "horizons": horizons, "policy_options": policy_options,
                                   **merged}, source)
     except KeyError as exc:
         raise HarnessError(f"{source}: missing section {exc}") from exc
     except TypeError as exc:
         raise HarnessError(f"{source}: {exc}") from exc
+
+
+def native_image_size(suite: str) -> tuple[int, int]:
+    """The image size of the paper's protocol for a suite (the `paper` budget's, Appendix A): the
+    default of `harness collect` and of an env made without a size."""
+    raw = load_budget("paper")
+    size = (raw.get("suites") or {}).get(suite, {}).get("image_size", raw["defaults"]["image_size"])
+    return int(size[0]), int(size[1])
 
 
 def parse_options(specs: list[str] | None) -> dict[str, dict[str, Any]]:

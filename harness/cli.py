@@ -3,14 +3,39 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
 import threading
 from pathlib import Path
 
-from harness import registry
+from harness import registry, seeding
+from harness.atomic import ensure_output_dir
 from harness.errors import HarnessError
+from harness.train.loggers import LOGGERS
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad flag as one `error:` line (no usage block), exit 2."""
+
+    def error(self, message: str):
+        raise HarnessError(f"{self.prog}: {message}")
+
+
+def _count(minimum: int, maximum: int):
+    """An argparse type: an integer in [minimum, maximum], named in the error."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"must be in [{minimum}, {maximum}], got {value}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
 
 
 def _suite(name: str):
@@ -27,6 +52,11 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
     if height < 8 or width < 8:
         raise HarnessError(f"--image-size must be at least 8x8, got {text!r}")
     return height, width
+
+
+# Upper bounds that keep a typo from planning a job no machine holds (the paper: 3 seeds, 20 episodes).
+MAX_SEEDS_PER_RUN = 100
+MAX_EPISODES = seeding.EPISODES_PER_SEED
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -74,7 +104,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def cmd_collect(args: argparse.Namespace) -> int:
-    from harness.collect import collect
+    from harness.data.collect import collect
 
     suite = _suite(args.suite)
     result = collect(suite, args.task, args.episodes, args.seed, Path(args.out), expert_name=args.expert,
@@ -83,8 +113,8 @@ def cmd_collect(args: argparse.Namespace) -> int:
     print(f"wrote {result.out}: {result.stats.successes} demos, {result.frames} frames in "
           f"{result.seconds:.1f} s ({result.frames / result.seconds:.1f} frames/s)")
     if args.preview:
-        from harness.demo_store import DemoDataset
-        from harness.preview import write_preview
+        from harness.data.demo_store import DemoDataset
+        from harness.data.preview import write_preview
 
         preview = write_preview(DemoDataset(result.out), result.out.with_name(f"{result.out.name}.preview.png"))
         print(f"preview: {preview}")
@@ -93,9 +123,10 @@ def cmd_collect(args: argparse.Namespace) -> int:
 
 
 def cmd_expert_success(args: argparse.Namespace) -> int:
-    from harness.expert_table import write_expert_table
+    from harness.report.expert_table import write_expert_table
 
     suite = _suite(args.suite)
+    ensure_output_dir(Path(args.out), "--out")
     write_expert_table(suite, suite.resolve_tasks(args.tasks), args.episodes, args.seed, Path(args.out))
     return 0
 
@@ -110,15 +141,34 @@ def _policies(spec: str) -> list[str]:
     from harness.budgets import base_policy
 
     names = [p.strip() for p in spec.split(",") if p.strip()]
+    if not names:
+        raise HarnessError(f"--policies {spec!r} names no policy")
     for name in names:
         registry.get("policies", base_policy(name))  # unknown names fail here, before any work
     return names
 
 
 def _seeds(args: argparse.Namespace) -> list[int]:
-    if args.seeds < 1:
-        raise HarnessError(f"--seeds must be at least 1, got {args.seeds}")
-    return list(range(args.first_seed, args.first_seed + args.seeds))
+    last = args.first_seed + args.seeds - 1
+    if last > seeding.MAX_SEED:
+        raise HarnessError(f"--first-seed {args.first_seed} with --seeds {args.seeds} reaches seed {last}; "
+                           f"seeds end at {seeding.MAX_SEED}")
+    return list(range(args.first_seed, last + 1))
+
+
+def _with_camera(config, suite, args: argparse.Namespace):
+    """`--camera NAME`: another camera of the suite for demos and evaluation (changes the config hash)."""
+    if args.camera is None or args.camera == suite.config.camera:
+        return config
+    if args.camera not in suite.config.cameras:
+        raise HarnessError(f"unknown camera {args.camera!r} for suite {suite.name}; known: "
+                           f"{', '.join(suite.config.cameras)}")
+    return dataclasses.replace(config, camera=args.camera)
+
+
+def _run_locations(args: argparse.Namespace) -> None:
+    ensure_output_dir(Path(args.out), "--out")
+    ensure_output_dir(Path(args.data), "--data")
 
 
 def _options(args: argparse.Namespace, policies: list[str]) -> dict:
@@ -134,21 +184,26 @@ def _options(args: argparse.Namespace, policies: list[str]) -> dict:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from harness.budgets import resolve, with_options
-    from harness.runner import run_one
+    from harness.jobs.runner import run_one
+    from harness.policy_factory import policy_config
 
     suite = _suite(args.suite)
     _policies(args.policy)
     options = _options(args, [args.policy])
-    config = with_options(resolve(args.budget, suite.name, args.policy, suite.group_of(suite.check_task(args.task))),
-                          options)
-    run_one(suite, args.task, config, args.seed, Path(args.out), Path(args.data), progress=not args.quiet)
+    config = _with_camera(with_options(resolve(args.budget, suite.name, args.policy,
+                                                suite.group_of(suite.check_task(args.task))), options), suite, args)
+    policy_config(config)  # a bad policy option fails here, before any work
+    _run_locations(args)
+    run_one(suite, args.task, config, args.seed, Path(args.out), Path(args.data), progress=not args.quiet,
+            logger=args.logger, restart=args.restart, verify=args.verify)
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from harness.budgets import resolve, with_options
-    from harness.report import write_report
-    from harness.runner import run_one
+    from harness.jobs.runner import run_one
+    from harness.policy_factory import policy_config
+    from harness.report.write import write_report
 
     suites = _suites(args.suite)
     policies = _policies(args.policies)
@@ -161,14 +216,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     plan = [(suite, task, config, seed) for suite in suites
             for task in (suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks)
             for policy in policies
-            for config in [with_options(resolve(budget, suite.name, policy, suite.group_of(task)), options)]
+            for config in [_with_camera(with_options(resolve(budget, suite.name, policy, suite.group_of(task)),
+                                                     options), suite, args)]
             for seed in seeds]
+    for config in {c.hash(): c for _, _, c, _ in plan}.values():
+        policy_config(config)  # a bad policy option fails here, before any work
+    _run_locations(args)
     print(f"{len(plan)} runs: suites {','.join(s.name for s in suites)}; policies {','.join(policies)}; "
           f"seeds {seeds}; budget {budget}; results in {args.out}")
     failures = 0
     for suite, task, config, seed in plan:
         try:
-            run_one(suite, task, config, seed, Path(args.out), Path(args.data), progress=not args.quiet)
+            run_one(suite, task, config, seed, Path(args.out), Path(args.data), progress=not args.quiet,
+                    logger=args.logger, restart=args.restart, verify=args.verify)
         except HarnessError as exc:
             if not args.keep_going:
                 raise
@@ -181,8 +241,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from harness.eval_cli import evaluate_run
-    from harness.executors import Execution
+    from harness.evaluate.executors import Execution
+    from harness.evaluate.rerun import evaluate_run
 
     if args.temporal_ensemble is not None and args.temporal_ensemble < 0:
         raise HarnessError(f"--temporal-ensemble must be >= 0, got {args.temporal_ensemble}")
@@ -192,32 +252,32 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_bench_inference(args: argparse.Namespace) -> int:
-    from harness import paper
-    from harness.bench_inference import bench_inference
+    from harness.evaluate.speed import bench_inference
+    from harness.report.markdown import to_markdown
 
     policies = _policies(args.policies)
-    if args.steps < 1:
-        raise HarnessError(f"--steps must be at least 1, got {args.steps}")
-    if args.threads < 1:
-        raise HarnessError(f"--threads must be at least 1, got {args.threads}")
+    ensure_output_dir(Path(args.out), "--out")
     table = bench_inference(args.suite, args.task, policies, args.budget, args.steps, _options(args, policies),
                             Path(args.out), threads=args.threads, progress=not args.quiet)
-    print(paper.to_markdown(table[["policy", "mode", "fps", "vs_sync", "inference_ms", "env_step_ms"]]))
+    print(to_markdown(table[["policy", "mode", "fps", "vs_sync", "inference_ms", "env_step_ms"]]))
     print(f"wrote {Path(args.out) / 'inference_speed.csv'}")
     return 0
 
 
 def cmd_analyze_spectrum(args: argparse.Namespace) -> int:
-    from harness.spectrum import analyze_spectrum
+    from harness.report.spectrum import analyze_spectrum
 
+    if args.out:
+        ensure_output_dir(Path(args.out), "--out")
     analyze_spectrum(Path(args.run), Path(args.out) if args.out else None, args.samples)
     return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from harness.report import write_report
+    from harness.report.write import write_report
 
     names = None if args.all or not args.table else [n for spec in args.table for n in spec.split(",") if n]
+    ensure_output_dir(Path(args.out), "--out")
     write_report(Path(args.runs), Path(args.out), names, compare_paper=args.compare_paper)
     return 0
 
@@ -228,10 +288,20 @@ def _add_run_location(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="runs", help="results store root (default: runs)")
     p.add_argument("--data", default="data", help="demo dataset cache (default: data)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--camera", help="a camera of the suite for demos and evaluation, e.g. corner2-dp3 "
+                   "(3D Diffusion Policy's placement; default: the suite's)")
+    p.add_argument("--restart", action="store_true",
+                   help="start a run afresh when its directory holds a run under another config (deletes its "
+                        "checkpoint and record)")
+    p.add_argument("--no-verify", dest="verify", action="store_false",
+                   help="skip re-hashing a cached demo store before training (for huge stores)")
+    p.add_argument("--logger", choices=LOGGERS, default="none",
+                   help="mirror metrics to a dashboard: tensorboard or wandb (offline unless WANDB_MODE says "
+                        "otherwise); the run's JSON Lines logs are always written (default: none)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="harness", description=__doc__)
+    parser = _Parser(prog="harness", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="suites (tasks, groups), policies and experts")
@@ -244,11 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("collect", help="collect expert demonstrations into a zarr demo store")
     p.add_argument("--suite", required=True)
     p.add_argument("--task", required=True)
-    p.add_argument("--episodes", type=int, default=50, help="successful demos to keep (paper: 50)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=_count(1, MAX_EPISODES), default=50, help="successful demos to keep (paper: 50)")
+    p.add_argument("--seed", type=_count(0, seeding.MAX_SEED), default=0)
     p.add_argument("--out", required=True, help="output directory (a .zarr store)")
     p.add_argument("--expert", help="expert name (default: the suite's)")
-    p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the suite's)")
+    p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the paper's for the suite)")
     p.add_argument("--camera", help="camera name (default: the suite's)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -258,8 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("expert-success", help="expert success rates (no rendering) beside the paper's")
     p.add_argument("--suite", required=True)
     p.add_argument("--tasks", default="all", help="'all' (paper tasks), a group, or a comma list")
-    p.add_argument("--episodes", type=int, default=50, help="attempts per task")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=_count(1, MAX_EPISODES), default=50, help="attempts per task")
+    p.add_argument("--seed", type=_count(0, seeding.MAX_SEED), default=0)
     p.add_argument("--out", required=True, help="output directory for the CSV and Markdown table")
     p.set_defaults(func=cmd_expert_success)
 
@@ -267,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", required=True)
     p.add_argument("--task", required=True)
     p.add_argument("--policy", required=True)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_count(0, seeding.MAX_SEED), default=0)
     p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | path to a budget .yaml")
     _add_run_location(p)
     p.set_defaults(func=cmd_train)
@@ -276,8 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", required=True, help="a suite, a comma list, or 'all'")
     p.add_argument("--tasks", help="tasks or groups (default: the suite's paper tasks)")
     p.add_argument("--policies", default="dp", help="comma list (default: dp)")
-    p.add_argument("--seeds", type=int, default=1, help="number of training seeds (paper: 3)")
-    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--seeds", type=_count(1, MAX_SEEDS_PER_RUN), default=1,
+                   help="number of training seeds (paper: 3)")
+    p.add_argument("--first-seed", type=_count(0, seeding.MAX_SEED), default=0)
     p.add_argument("--budget", help="smoke | cpu | paper | a .yaml (default: smoke for --suite smoke, else cpu)")
     p.add_argument("--keep-going", action="store_true", help="continue after a failed run (prints each error)")
     _add_run_location(p)
@@ -285,8 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="evaluate a finished run's weights again")
     p.add_argument("--run", required=True, help="a run directory (holds run.json)")
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--episodes", type=_count(1, MAX_EPISODES), default=20)
+    p.add_argument("--workers", type=_count(1, 256), default=None)
     p.add_argument("--videos", action="store_true", help="write mp4s of the first episodes")
     p.add_argument("--async", dest="asynchronous", action="store_true",
                    help="asynchronous inference: a background thread keeps predicting while actions execute")
@@ -301,9 +372,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="button-press-topdown")
     p.add_argument("--policies", default="dp,dp3,h3dp")
     p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | a .yaml (model sizes)")
-    p.add_argument("--steps", type=int, default=200, help="environment steps per policy and mode")
+    p.add_argument("--steps", type=_count(1, 1_000_000), default=200, help="environment steps per policy and mode")
     p.add_argument("--out", default="runs/bench", help="writes inference_speed.csv here (the report reads it)")
-    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads in every mode (default 1)")
+    p.add_argument("--threads", type=_count(1, 1024), default=1,
+                   help="torch intra-op threads in every mode (default 1)")
     p.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE", help="as in `harness run`")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_bench_inference)
@@ -312,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     analyze = p.add_subparsers(dest="analysis", required=True)
     p = analyze.add_parser("spectrum", help="DFT of the action chunk at each stage boundary while denoising")
     p.add_argument("--run", required=True, help="a finished run directory of a diffusion policy")
-    p.add_argument("--samples", type=int, default=64, help="observation windows from the run's demos")
+    p.add_argument("--samples", type=_count(1, 100_000), default=64, help="observation windows from the run's demos")
     p.add_argument("--out", help="output directory (default: RUN/analysis)")
     p.set_defaults(func=cmd_analyze_spectrum)
 
@@ -337,10 +409,10 @@ def _terminate(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
     except HarnessError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,39 +1,45 @@
-"""Building a registered policy from a run config and the data it trains on."""
+"""Building a registered policy from a run config: the one place a `PolicyContext` is made."""
 
 from __future__ import annotations
 
 from harness import registry
-from harness.budgets import RunConfig
+from harness.budgets import RunConfig, base_policy
 from harness.errors import HarnessError
+from harness.schema import from_mapping
+from harness.suites.base import SuiteConfig
 
 
-def policy_context(config: RunConfig, action_dim: int, proprio_dim: int, depth_range_m: tuple[float, float]):
+def policy_context(config: RunConfig, suite_config: SuiteConfig, action_dim: int, proprio_dim: int):
+    """What the data and the budget fix for every policy: sizes of the data, the budget's horizons,
+    image size and diffusion settings, and the suite's depth range."""
     from policies.base import PolicyContext
     from policies.common.diffusion import DiffusionConfig
 
-    try:
-        diffusion = DiffusionConfig(**config.diffusion)
-    except (TypeError, ValueError) as exc:
-        raise HarnessError(f"budget {config.budget}: bad diffusion settings ({exc})") from exc
+    diffusion = from_mapping(DiffusionConfig, config.diffusion, f"budget {config.budget}: diffusion")
+    spec = config.horizons
     return PolicyContext(action_dim=action_dim, proprio_dim=proprio_dim, image_size=tuple(config.image_size),
-                         obs_horizon=config.horizons["obs"], action_horizon=config.horizons["action"],
-                         pred_horizon=config.horizons["pred"], depth_range_m=tuple(depth_range_m),
+                         obs_horizon=spec.obs_horizon, action_horizon=spec.action_horizon,
+                         pred_horizon=spec.pred_horizon, depth_range_m=suite_config.depth_range_for(config.camera),
                          diffusion=diffusion)
 
 
-def context_for_dataset(config: RunConfig, dataset, suite):
-    """The PolicyContext of a run: sizes from its demo store, depth range from its suite."""
-    return policy_context(config, dataset.arrays["action"].shape[1], dataset.arrays["proprio"].shape[1],
-                          suite.config.depth_range_m)
+def policy_context_for(config: RunConfig, suite, dataset):
+    """The PolicyContext of a run: action and proprio sizes from its demo store."""
+    return policy_context(config, suite.config, dataset.arrays["action"].shape[1], dataset.arrays["proprio"].shape[1])
+
+
+def policy_config(config: RunConfig):
+    """The policy's typed config from the run's options (checked, so a bad option fails before any
+    work starts)."""
+    policy_class = registry.get("policies", base_policy(config.policy))
+    return from_mapping(policy_class.config_class, config.policy_options,
+                        f"policy {config.policy!r} (budget {config.budget}) options")
 
 
 def build_policy(config: RunConfig, context):
-    from harness.budgets import base_policy
-    from policies.base import build_config
-
     policy_class = registry.get("policies", base_policy(config.policy))
+    policy_config_ = policy_config(config)
     try:
-        policy_config = build_config(policy_class.config_class, config.policy_options)
-        return policy_class(policy_config, context)
+        return policy_class(policy_config_, context)
     except (TypeError, ValueError) as exc:
         raise HarnessError(f"policy {config.policy!r} (budget {config.budget}): {exc}") from exc

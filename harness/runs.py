@@ -1,96 +1,253 @@
-"""One directory per run (suite/task/policy/budget/seed_K) with its record and logs.
+"""A run: its identity, its typed record, and the directory that holds it.
 
-    run.json         config, config hash, code SHA, package versions, dataset hash, seed, budget,
-                     timings, status (running | complete | failed) and the error of a failed run
-    eval.jsonl       one line per evaluation during training (epoch, success rate, per-episode seeds)
-    train.jsonl      one line per epoch (loss, lr, seconds)
-    checkpoints/latest.pt
-    videos/*.mp4
+    <root>/<suite>/<task>/<policy>/<budget>/seed_<k>/
+        run.json             the RunRecord: identity, resolved config and hash, dataset, provenance,
+                             evaluation history, metrics, timings, status (running | complete | failed)
+        eval.jsonl           one line per evaluation during training (epoch, success rate, episodes)
+        train.jsonl          one line per epoch (loss, lr, seconds)
+        checkpoints/latest.pt   resumable training state
+        checkpoints/policy.pt   the final (EMA) weights that evaluation and analysis load
+        eval_weights.pt      weights handed to evaluation worker processes
+        eval_<N>[_<mode>].json  re-evaluations (`harness eval`)
+        videos/*.mp4
+        analysis/            `harness analyze spectrum` output
+        tensorboard/, wandb/ the optional logger's files
 
-Every file is written atomically (temp file, then rename), so a crash leaves the previous version.
+The runner writes records, `harness eval`, the spectrum analysis and the report read them, and
+nothing else knows a file name of a run directory.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
-import os
-import tempfile
 import traceback
-from collections.abc import Callable
-from datetime import datetime, timezone
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from harness.atomic import now, write_json_atomic
+from harness.budgets import RunConfig
 from harness.errors import HarnessError
+from harness.schema import check_keys, check_path_name, from_mapping
+
+STATUSES = ("running", "complete", "failed")
 
 
-def write_json_atomic(path: Path, value: Any) -> None:
-    write_text_atomic(path, json.dumps(value, indent=2, sort_keys=True) + "\n")
+@dataclass(frozen=True, order=True)
+class RunIdentity:
+    """What a run is; the report keys its rows by these fields."""
+
+    suite: str
+    task: str
+    policy: str  # a registered policy or an ablation variant
+    budget: str
+    seed: int
+
+    def __post_init__(self):
+        for what in ("suite", "task", "policy", "budget"):
+            check_path_name(getattr(self, what), what)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise HarnessError(f"seed {self.seed!r} must be a non-negative integer")
 
 
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """`write(tmp)` into a temporary file beside `path` (same suffix, so writers that infer the
-    format from it work), then rename it over `path`: readers see the old file or the new one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+@dataclass(frozen=True)
+class DatasetRef:
+    path: str
+    content_hash: str  # recomputed from the data before training unless `verified` is false (--no-verify)
+    episodes: int
+    frames: int
+    expert_success_rate: float | None = None
+    verified: bool = False
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    write_atomic(path, lambda tmp: tmp.write_text(text))
+@dataclass(frozen=True)
+class Evaluation:
+    epoch: int
+    success_rate: float
 
 
-def write_jsonl_atomic(path: Path, rows: list[dict[str, Any]]) -> None:
-    write_text_atomic(path, "".join(json.dumps(row, sort_keys=True) + "\n" for row in rows))
+@dataclass(frozen=True)
+class RunTimings:
+    seconds_this_session: float
+    steps: int
+    data_wait_share: float
+    dataset_in_memory: bool
 
 
-def read_jsonl(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+@dataclass
+class RunRecord:
+    identity: RunIdentity
+    group: str
+    config: RunConfig
+    config_hash: str
+    dataset: DatasetRef
+    suite_config: dict[str, Any]
+    simulator_versions: dict[str, str]
+    code_sha: str
+    python: str
+    platform: str
+    packages: dict[str, str]
+    started: str
+    status: str = "running"
+    updated: str | None = None
+    finished: str | None = None
+    policy_provenance: dict[str, Any] = field(default_factory=dict)
+    top_k: int | None = None
+    success_top_k: float | None = None
+    success_final: float | None = None
+    success_untrained: float | None = None
+    evaluations: list[Evaluation] = field(default_factory=list)
+    parameters: int | None = None
+    timings: RunTimings | None = None
+    weights: str | None = None
+    error: str | None = None
+    traceback: str | None = None
+
+    @property
+    def finished_ok(self) -> bool:
+        return self.status == "complete" and self.success_top_k is not None
+
+    def to_json(self) -> dict[str, Any]:
+        """The flat JSON form of run.json (identity fields at the top level)."""
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "identity"}
+        values["config"] = self.config.to_dict()
+        return {**dataclasses.asdict(self.identity), **json.loads(json.dumps(_plain(values)))}
+
+    @classmethod
+    def from_json(cls, values: Any, where: str) -> RunRecord:
+        """The inverse of `to_json`; an unknown or missing key or a wrong type is one HarnessError
+        naming `where` (the same check as for budgets and suites, harness.schema)."""
+        if not isinstance(values, dict):
+            raise HarnessError(f"{where}: a run record must be a JSON object")
+        identity_keys = [f.name for f in dataclasses.fields(RunIdentity)]
+        identity = from_mapping(RunIdentity, {k: values[k] for k in identity_keys if k in values}, where)
+        rest = {k: v for k, v in values.items() if k not in identity_keys}
+        check_keys(cls, {**rest, "identity": identity}, where)
+        evaluations = rest.get("evaluations", [])
+        timings = rest.get("timings")
+        record = cls(**{**rest, "identity": identity,
+                        "config": RunConfig.from_dict(rest["config"], f"{where}: config"),
+                        "dataset": from_mapping(DatasetRef, rest["dataset"], f"{where}: dataset"),
+                        "evaluations": [from_mapping(Evaluation, e, f"{where}: evaluations") for e in evaluations],
+                        "timings": None if timings is None else from_mapping(RunTimings, timings, f"{where}: timings")})
+        if record.status not in STATUSES:
+            raise HarnessError(f"{where}: status {record.status!r} is not one of {', '.join(STATUSES)}")
+        return record
 
 
-def now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+def _plain(value: Any) -> Any:
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 class RunDir:
-    def __init__(self, root: Path, suite: str, task: str, policy: str, budget: str, seed: int):
-        self.path = Path(root) / suite / task / policy / budget / f"seed_{seed}"
+    """Every path of one run directory."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
         self.record_path = self.path / "run.json"
         self.eval_log = self.path / "eval.jsonl"
         self.train_log = self.path / "train.jsonl"
         self.checkpoint = self.path / "checkpoints" / "latest.pt"
+        self.weights = self.path / "checkpoints" / "policy.pt"
+        self.eval_weights = self.path / "eval_weights.pt"
         self.videos = self.path / "videos"
+        self.tensorboard = self.path / "tensorboard"
+        self.analysis = self.path / "analysis"
+        self.lock = self.path / ".lock"
 
-    def record(self) -> dict[str, Any] | None:
-        if not self.record_path.exists():
-            return None
+    @classmethod
+    def of(cls, root: Path, identity: RunIdentity) -> RunDir:
+        return cls(Path(root) / identity.suite / identity.task / identity.policy / identity.budget
+                   / f"seed_{identity.seed}")
+
+    def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
+        return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"
+
+    def record(self) -> RunRecord | None:
+        return read_record(self.record_path) if self.record_path.exists() else None
+
+    def write_record(self, record: RunRecord) -> None:
+        record.updated = now()
+        write_json_atomic(self.record_path, record.to_json())
+
+    def mark_failed(self, record: RunRecord, exc: BaseException) -> None:
+        record.status = "failed"
+        record.error = f"{exc.__class__.__name__}: {exc}"
+        record.traceback = traceback.format_exc(limit=20)
+        self.write_record(record)
+
+
+def read_record(path: Path) -> RunRecord:
+    try:
+        values = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise HarnessError(f"{path} is not a readable run record ({exc.__class__.__name__}); "
+                           "move it away to re-run") from exc
+    return RunRecord.from_json(values, str(path))
+
+
+def finished_records(root: Path) -> list[tuple[RunRecord, Path]]:
+    """Every complete run record under `root` (sorted by path); unreadable ones are named and skipped."""
+    found = []
+    for path in sorted(Path(root).rglob("run.json")):
         try:
-            return json.loads(self.record_path.read_text())
-        except json.JSONDecodeError as exc:
-            raise HarnessError(f"{self.record_path} is corrupt ({exc}); move it away to re-run") from exc
+            record = read_record(path)
+        except HarnessError as exc:
+            print(f"warning: skipping {exc}")
+            continue
+        if record.finished_ok:
+            found.append((record, path.parent))
+    return found
 
-    def is_complete(self, config_hash: str) -> bool:
-        record = self.record()
-        if record is None or record.get("status") != "complete":
-            return False
-        if record.get("config_hash") != config_hash:
-            raise HarnessError(
-                f"{self.path} holds a completed run with another config (hash {record.get('config_hash')}, "
-                f"now {config_hash}); use another --out or remove it")
-        return True
 
-    def write_record(self, record: dict[str, Any]) -> None:
-        write_json_atomic(self.record_path, {**record, "updated": now()})
+@dataclass
+class FinishedRun:
+    """A finished run loaded for re-use: its record, suite, dataset and policy with its final weights."""
 
-    def mark_failed(self, record: dict[str, Any], exc: BaseException) -> None:
-        self.write_record({**record, "status": "failed", "error": f"{exc.__class__.__name__}: {exc}",
-                           "traceback": traceback.format_exc(limit=20)})
+    run_dir: RunDir
+    record: RunRecord
+    suite: Any
+    context: Any
+    policy: Any  # final (EMA) weights, in eval mode
+    dataset: Any
+
+
+def load_finished(path: Path) -> FinishedRun:
+    import torch
+
+    from harness import registry
+    from harness.data.demo_store import DemoDataset
+    from harness.policy_factory import build_policy, policy_context_for
+
+    path = Path(path)
+    if not (path / "run.json").exists():
+        raise HarnessError(f"{path} is not a run directory (no run.json)")
+    run_dir = RunDir(path)
+    record = read_record(run_dir.record_path)
+    if record.status != "complete" or not run_dir.weights.exists():
+        raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
+    suite = registry.get("suites", record.config.suite)(_suite_config(record))
+    dataset = DemoDataset(record.dataset.path)
+    context = policy_context_for(record.config, suite, dataset)
+    policy = build_policy(record.config, context)
+    try:
+        state = torch.load(run_dir.weights, map_location="cpu", weights_only=True)
+        policy.load_state_dict(state)
+    except Exception as exc:  # truncated, foreign or garbage files all end here
+        raise HarnessError(f"{run_dir.weights} cannot be loaded ({exc.__class__.__name__}); "
+                           "re-run training with `harness train` to rewrite it") from exc
+    return FinishedRun(run_dir, record, suite, context, policy.eval(), dataset)
+
+
+def _suite_config(record: RunRecord):
+    """The suite config the run used (a custom suite YAML included), from its record."""
+    from harness.suites.base import SuiteConfig
+
+    return SuiteConfig.from_mapping(record.suite_config, f"{record.identity}: suite_config")

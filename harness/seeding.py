@@ -26,7 +26,3 @@ def demo_episode_seed(seed: int, index: int) -> int:
 def eval_episode_seed(seed: int, index: int) -> int:
     _check(seed, index)
     return EVAL_SEED_BASE + seed * EPISODES_PER_SEED + index
-
-
-def is_demo_seed(episode_seed: int) -> bool:
-    return DEMO_SEED_BASE <= episode_seed < EVAL_SEED_BASE

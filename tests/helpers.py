@@ -24,17 +24,17 @@ def assert_learns_on_fixed_batch(policy, batch, steps: int = 60, lr: float = 3e-
 
 
 def require_torch_extra():
-    """Skip the calling module unless the `torch` extra (torch, diffusers, scikit-learn, fpsample) is installed."""
+    """Skip the calling module unless the `torch` extra (torch, diffusers, scikit-learn) is installed."""
     import pytest
 
-    for module in ("diffusers", "sklearn", "fpsample"):
+    for module in ("diffusers", "sklearn"):
         pytest.importorskip(module)
     return pytest.importorskip("torch")
 
 
 def write_random_store(path, image_size, episodes: int = 3, length: int = 12):
     """A small demo store of random frames (4-D actions and proprio), through the real writer."""
-    from harness.demo_store import DemoDataset, DemoWriter
+    from harness.data.demo_store import DemoDataset, DemoWriter
 
     h, w = image_size
     rng = np.random.default_rng(0)
@@ -46,3 +46,15 @@ def write_random_store(path, image_size, episodes: int = 3, length: int = 12):
                                 "action": rng.random((length, 4), dtype=np.float32)}, seed=episode)
         writer.commit()
     return DemoDataset(path)
+
+
+def policy_context_for_tests(config, depth_range_m=(1.0, 2.2), action_dim: int = 4, proprio_dim: int = 4):
+    """The production PolicyContext for a random store: Meta-World's suite config with the depth
+    range of the store's frames."""
+    import dataclasses
+
+    from harness.policy_factory import policy_context
+    from harness.suites.base import SuiteConfig
+
+    suite_config = dataclasses.replace(SuiteConfig.packaged("metaworld"), depth_range_m=tuple(depth_range_m))
+    return policy_context(config, suite_config, action_dim, proprio_dim)

@@ -2,7 +2,7 @@
 
 import pytest
 
-from harness.budgets import base_policy, resolve
+from harness.budgets import WindowSpec, base_policy, resolve
 from harness.errors import HarnessError
 
 # (suite, T_o, T_a, T_p, betas, lr, weight decay, LR schedule, T, inference steps, sampler, image size)
@@ -18,7 +18,7 @@ APPENDIX_A = [
 def test_paper_budget_matches_appendix_a(row):
     suite, t_o, t_a, t_p, betas, lr, wd, schedule, steps, inference, sampler, size = row
     config = resolve("paper", suite, "h3dp")
-    assert config.horizons == {"obs": t_o, "action": t_a, "pred": t_p}
+    assert config.horizons == WindowSpec(t_o, t_a, t_p)
     assert tuple(config.train.betas) == betas and config.train.lr == lr and config.train.weight_decay == wd
     assert config.train.lr_schedule == schedule
     assert config.diffusion == {"train_timesteps": steps, "inference_timesteps": inference, "sampler": sampler,

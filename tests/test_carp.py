@@ -6,16 +6,16 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch, require_torch_extra, write_random_store
+from helpers import assert_learns_on_fixed_batch, policy_context_for_tests, require_torch_extra, write_random_store
 
 torch = require_torch_extra()
 
-from harness.budgets import resolve  # noqa: E402
+from harness.budgets import WindowSpec, resolve  # noqa: E402
+from harness.data.sampler import WindowSampler, compute_stats  # noqa: E402
 from harness.errors import HarnessError  # noqa: E402
-from harness.policy_factory import build_policy, policy_context  # noqa: E402
-from harness.results_store import RunDir  # noqa: E402
-from harness.sampler import WindowSampler, WindowSpec, compute_stats  # noqa: E402
-from harness.trainer import Trainer  # noqa: E402
+from harness.policy_factory import build_policy  # noqa: E402
+from harness.runs import RunDir, RunIdentity  # noqa: E402
+from harness.train.trainer import Trainer  # noqa: E402
 from policies.carp.configuration_carp import CARPConfig  # noqa: E402
 from policies.carp.modeling_carp import ActionTokenizer  # noqa: E402
 
@@ -34,10 +34,10 @@ def smooth_chunks(n: int, horizon: int, dims: int, seed: int = 0) -> torch.Tenso
 
 def make_policy(scales=(1, 2, 3, 4), horizon=4, **options):
     config = resolve("smoke", "metaworld", "carp")
-    config = dataclasses.replace(config, horizons={"obs": 2, "action": 2, "pred": horizon},
+    config = dataclasses.replace(config, horizons=WindowSpec(2, 2, horizon),
                                  policy_options={**config.policy_options, "scales": list(scales), **options})
     torch.manual_seed(0)
-    policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+    policy = build_policy(config, policy_context_for_tests(config, (1.0, 2.2)))
     policy.fit_normalizer(UNIT_STATS)
     return policy, config
 
@@ -72,7 +72,7 @@ def test_tokenizer_reconstructs_smooth_chunks_after_a_short_fit():
 
 
 def test_token_maps_have_one_length_per_scale():
-    policy, config = make_policy(scales=(1, 2, 3, 4))
+    policy, config = make_policy(scales=(1, 2, 3, 4), tokenizer="joint")  # the per-dimension layout: test_fidelity
     tokens = policy.tokenizer.tokenize(torch.rand(5, 4, 4) * 2 - 1)
     assert [tuple(t.shape) for t in tokens] == [(5, 1), (5, 2), (5, 3), (5, 4)]
     assert all(int(t.max()) < policy.config.codebook_size for t in tokens)
@@ -81,7 +81,7 @@ def test_token_maps_have_one_length_per_scale():
 
 
 def test_transformer_is_causal_across_scales():
-    policy, config = make_policy(scales=(1, 2, 3, 4))
+    policy, config = make_policy(scales=(1, 2, 3, 4), tokenizer="joint")
     policy.eval()
     cond = policy.encode(observation(config, 2))
     inputs = policy.scale_inputs(policy.tokenizer.tokenize(torch.rand(2, 4, 4) * 2 - 1)[:-1])
@@ -122,7 +122,7 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
     assert [p["name"] for p in config.train.phases] == ["tokenizer", "policy"]
     assert config.train.epochs == sum(p["epochs"] for p in config.train.phases)
     dataset = write_random_store(tmp_path / "d.zarr", config.image_size)
-    policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+    policy = build_policy(config, policy_context_for_tests(config, (1.0, 2.2)))
     policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
     snapshots, evaluated = {}, []
 
@@ -136,8 +136,8 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
     train = dataclasses.replace(config.train, batch_size=16)
     snapshot(0)
     trainer = Trainer(policy, WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys), train,
-                      RunDir(tmp_path / "runs", "s", "t", "carp", "smoke", 0), seed=0, evaluate=evaluate,
-                      progress=False, on_epoch_end=snapshot)
+                      RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "carp", "smoke", 0)), seed=0,
+                      evaluate=evaluate, progress=False, on_epoch_end=snapshot)
     state = trainer.fit()
     tokenizer_end = config.train.phases[0]["epochs"]
 
@@ -157,11 +157,11 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
 def test_budget_phases_must_match_the_policys(tmp_path):
     config = resolve("smoke", "metaworld", "carp")
     dataset = write_random_store(tmp_path / "d.zarr", config.image_size, episodes=1)
-    policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+    policy = build_policy(config, policy_context_for_tests(config, (1.0, 2.2)))
     single = dataclasses.replace(config.train, phases=())
     with pytest.raises(HarnessError, match="trains in phases tokenizer, policy"):
         Trainer(policy, WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys), single,
-                RunDir(tmp_path / "runs", "s", "t", "carp", "smoke", 0), seed=0, progress=False)
+                RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "carp", "smoke", 0)), seed=0, progress=False)
     with pytest.raises(HarnessError, match="sum of train.phases"):
         dataclasses.replace(config.train, epochs=99)
 
@@ -170,7 +170,7 @@ def test_resume_inside_the_second_phase_keeps_its_optimiser(tmp_path):
     config = resolve("smoke", "metaworld", "carp")
     dataset = write_random_store(tmp_path / "d.zarr", config.image_size)
     train = dataclasses.replace(config.train, batch_size=16)
-    run_dir = RunDir(tmp_path / "runs", "s", "t", "carp", "smoke", 0)
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "carp", "smoke", 0))
 
     class Crash(Exception):
         pass
@@ -181,7 +181,7 @@ def test_resume_inside_the_second_phase_keeps_its_optimiser(tmp_path):
 
     def make(on_epoch_end=None):
         torch.manual_seed(0)
-        policy = build_policy(config, policy_context(config, 4, 4, (1.0, 2.2)))
+        policy = build_policy(config, policy_context_for_tests(config, (1.0, 2.2)))
         policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
         return Trainer(policy, WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys), train, run_dir, seed=0,
                        progress=False, on_epoch_end=on_epoch_end)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from harness.cli import main
-from harness.demo_store import DemoDataset
+from harness.data.demo_store import DemoDataset
 
 SUMMARY = re.compile(r"^expert success \d+\.\d% \((\d+)/(\d+) attempts\); dataset hash ([0-9a-f]{64})$")
 

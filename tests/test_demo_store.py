@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from harness.demo_store import DemoDataset, DemoWriter
+from harness.data.demo_store import DemoDataset, DemoWriter
 from harness.errors import HarnessError
 
 

@@ -6,14 +6,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch, require_torch_extra
+from helpers import assert_learns_on_fixed_batch, policy_context_for_tests, require_torch_extra
 
 torch = require_torch_extra()
 
 from harness.budgets import parse_options, resolve, with_options  # noqa: E402
 from harness.errors import HarnessError  # noqa: E402
-from harness.policy_factory import build_policy, policy_context  # noqa: E402
-from harness.report import method_label, provenance_note  # noqa: E402
+from harness.policy_factory import build_policy  # noqa: E402
+from harness.report.write import method_key, provenance_note  # noqa: E402
 from policies.dp_dinov2.dinov2_vit import TIMM_REPO, DinoV2ViTS14  # noqa: E402
 
 
@@ -31,7 +31,7 @@ def build(weights: str | None = None):
     if weights is not None:
         config = with_options(config, parse_options([f"dp_dinov2.weights={weights}"]))
     torch.manual_seed(0)
-    return build_policy(config, policy_context(config, 4, 4, (1.0, 2.2))), config
+    return build_policy(config, policy_context_for_tests(config, (1.0, 2.2))), config
 
 
 def test_vit_s14_has_dinov2s_size_and_timms_parameter_names():
@@ -67,7 +67,7 @@ def test_timm_hub_cache_and_meta_checkpoints_load(no_caches, monkeypatch):
         torch.testing.assert_close(policy.encoder.vit.state_dict()[key], value)
     record = policy.provenance()
     assert record["encoder_weights"].endswith("model.safetensors") and len(record["encoder_weights_sha256"]) == 64
-    assert provenance_note({"policy_provenance": record}) == ""
+    assert provenance_note(record) == ""
 
     meta = no_caches / "dinov2_vits14_pretrain.pth"  # Meta's file carries a mask token timm drops
     torch.save({**reference.state_dict(), "mask_token": torch.zeros(1, 384)}, meta)
@@ -83,9 +83,9 @@ def test_timm_hub_cache_and_meta_checkpoints_load(no_caches, monkeypatch):
 def test_random_initialisation_is_explicit_recorded_and_labelled(no_caches):
     policy, config = build("random")
     assert config.policy_options["weights"] == "random"
-    record = {"policy_provenance": policy.provenance()}
-    assert record["policy_provenance"]["encoder_weights"] == "random"
-    assert method_label("dp_dinov2", "smoke", provenance_note(record)) == "DP-DINOv2 (random init) [ours, smoke]"
+    record = policy.provenance()
+    assert record["encoder_weights"] == "random"
+    assert method_key("dp_dinov2", "smoke", provenance_note(record)).label() == "DP-DINOv2 (random init) [ours, smoke]"
     assert config.hash() != resolve("smoke", "metaworld", "dp_dinov2").hash()
 
 
@@ -105,5 +105,5 @@ def test_bad_option_flags_are_one_line_errors():
     config = resolve("smoke", "metaworld", "dp_dinov2")
     bad = with_options(config, parse_options(["dp_dinov2.input_size=50"]))
     with pytest.raises(HarnessError, match="multiple of the patch size"):
-        build_policy(bad, policy_context(bad, 4, 4, (1.0, 2.2)))
+        build_policy(bad, policy_context_for_tests(bad, (1.0, 2.2)))
     assert dataclasses.asdict(with_options(config, {"dp": {"feature_dim": 8}})) == dataclasses.asdict(config)

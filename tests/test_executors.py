@@ -10,9 +10,11 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from harness.executors import ChunkActor, Execution  # noqa: E402
+from harness.budgets import WindowSpec  # noqa: E402
+from harness.evaluate.executors import ChunkActor, Execution  # noqa: E402
 
 T_O, T_A, T_P = 2, 2, 4
+SPEC = WindowSpec(T_O, T_A, T_P)
 
 
 class StepEncodingPolicy:
@@ -49,7 +51,7 @@ def run(actor, steps: int, step_seconds: float = 0.0) -> list[float]:
 
 def test_sync_predicts_every_t_a_steps_and_executes_the_current_steps_actions():
     policy = StepEncodingPolicy()
-    actions = run(ChunkActor(policy, T_O, T_A, T_P), 6)
+    actions = run(ChunkActor(policy, SPEC), 6)
     assert policy.calls == [0, 2, 4]
     # Chunk from step s: index T_o-1 is step s itself, then s+1.
     assert actions == [1.0, 2.0, 201.0, 202.0, 401.0, 402.0]
@@ -57,7 +59,7 @@ def test_sync_predicts_every_t_a_steps_and_executes_the_current_steps_actions():
 
 def test_temporal_ensembling_weights_overlapping_chunks_like_act():
     m = 0.5
-    actions = run(ChunkActor(StepEncodingPolicy(), T_O, T_A, T_P, Execution(temporal_ensemble=m)), 4)
+    actions = run(ChunkActor(StepEncodingPolicy(), SPEC, Execution(temporal_ensemble=m)), 4)
     # Step 2 is covered by the chunk of step 0 (its last action, 3.0) and the chunk of step 2 (201.0);
     # the oldest chunk has weight exp(0) = 1, the next exp(-m).
     expected_step2 = (1.0 * 3.0 + np.exp(-m) * 201.0) / (1.0 + np.exp(-m))
@@ -66,7 +68,7 @@ def test_temporal_ensembling_weights_overlapping_chunks_like_act():
 
 def test_async_predicts_in_the_background_and_never_acts_from_the_future():
     policy = StepEncodingPolicy(delay=0.03)
-    actions = run(ChunkActor(policy, T_O, T_A, T_P, Execution(asynchronous=True)), 12, step_seconds=0.01)
+    actions = run(ChunkActor(policy, SPEC, Execution(asynchronous=True)), 12, step_seconds=0.01)
     assert "MainThread" not in policy.thread_names  # inference ran on the worker thread
     for step, action in enumerate(actions):
         source, offset = divmod(int(round(action)), 100)
@@ -81,4 +83,4 @@ def test_worker_errors_reach_the_acting_thread():
             raise RuntimeError("boom")
 
     with pytest.raises(RuntimeError, match="boom"):
-        run(ChunkActor(Broken(), T_O, T_A, T_P, Execution(asynchronous=True)), 3)
+        run(ChunkActor(Broken(), SPEC, Execution(asynchronous=True)), 3)

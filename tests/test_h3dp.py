@@ -5,12 +5,12 @@ import dataclasses
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch, require_torch_extra
+from helpers import assert_learns_on_fixed_batch, policy_context_for_tests, require_torch_extra
 
 torch = require_torch_extra()
 
 from harness.budgets import resolve  # noqa: E402
-from harness.policy_factory import build_policy, policy_context  # noqa: E402
+from harness.policy_factory import build_policy  # noqa: E402
 from policies.common.multiscale_vq import MultiScaleQuantizer  # noqa: E402
 from policies.h3dp.configuration_h3dp import H3DPConfig  # noqa: E402
 from policies.h3dp.layering import depth_layer_index, gmm_layer_index, gmm_layer_table, lid_boundaries, partition  # noqa: E402
@@ -109,7 +109,7 @@ def make_policy(**options):
     config = resolve("smoke", "metaworld", "h3dp")
     config = dataclasses.replace(config, policy_options={**config.policy_options, **options})
     torch.manual_seed(0)
-    policy = build_policy(config, policy_context(config, 4, 4, (1.4, 2.6)))
+    policy = build_policy(config, policy_context_for_tests(config, (1.4, 2.6)))
     policy.fit_normalizer({"action": {"min": -np.ones(4), "max": np.ones(4)},
                            "proprio": {"min": -np.ones(4), "max": np.ones(4)},
                            "depth": {"sample": np.random.default_rng(0).uniform(1.4, 2.6, 5000)}})
@@ -177,7 +177,7 @@ def test_a_training_step_reduces_loss_on_a_fixed_batch():
 
 def test_visual_encoder_is_small_at_paper_scale():
     config = resolve("paper", "metaworld", "h3dp", "hard")
-    policy = build_policy(config, policy_context(config, 4, 4, (1.4, 2.6)))
+    policy = build_policy(config, policy_context_for_tests(config, (1.4, 2.6)))
     assert policy.config.n_layers == 4
     assert policy.visual_parameters() < 700_000  # the paper: "< 0.7M parameters"
 

@@ -111,7 +111,7 @@ def test_same_seed_same_first_frame(metaworld_suite, env):
 
 
 def test_expert_succeeds_and_success_is_reported(metaworld_suite):
-    from harness.collect import expert_success
+    from harness.data.collect import expert_success
 
     stats = expert_success(metaworld_suite, "reach", 3, seed=0)
     assert stats.attempts == 3 and stats.successes >= 2

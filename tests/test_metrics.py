@@ -1,6 +1,6 @@
 import pytest
 
-from harness.metrics import across_seeds, top_k_for_suite, top_k_success
+from harness.evaluate.metrics import across_seeds, top_k_for_suite, top_k_success
 
 
 def test_top_five_mean_on_a_known_series():

@@ -43,5 +43,5 @@ def test_outside_policy_trains_and_evaluates(outside_env, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     record = json.loads(next((tmp_path / "runs").rglob("run.json")).read_text())
     assert record["status"] == "complete" and record["policy"] == "bc_mlp"
-    assert [e["epoch"] for e in record["evaluations"]] == [0, 2, 4]
+    assert [e["epoch"] for e in record["evaluations"]] == list(range(11))
     assert (tmp_path / "runs" / "report" / "per_task_smoke.tex").exists()

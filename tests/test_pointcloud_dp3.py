@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch, require_torch_extra
+from helpers import assert_learns_on_fixed_batch, policy_context_for_tests, require_torch_extra
 
-from harness.pointcloud import PointCloudSpec, backproject, crop, farthest_point_sample, point_clouds
 from harness.suites.base import CameraModel
+from harness.suites.pointcloud import PointCloudSpec, backproject, crop, farthest_point_sample, point_clouds
 
 
 def camera(height=4, width=6, focal=2.0, cam_to_world=None):
@@ -72,8 +72,8 @@ def test_point_clouds_per_variant():
 @pytest.mark.sim
 def test_env_clouds_match_between_collection_and_evaluation(metaworld_suite, tmp_path):
     """The stored cloud of a demo's first frame equals the one the env builds on line."""
-    from harness.collect import collect
-    from harness.demo_store import DemoDataset
+    from harness.data.collect import collect
+    from harness.data.demo_store import DemoDataset
 
     collect(metaworld_suite, "button-press-topdown", 1, 0, tmp_path / "d.zarr", image_size=(64, 64), progress=False)
     dataset = DemoDataset(tmp_path / "d.zarr")
@@ -92,12 +92,12 @@ def test_env_clouds_match_between_collection_and_evaluation(metaworld_suite, tmp
 def test_dp3_learns_on_a_fixed_batch_and_is_order_invariant():
     torch = require_torch_extra()
     from harness.budgets import resolve
-    from harness.policy_factory import build_policy, policy_context
+    from harness.policy_factory import build_policy
 
     config = resolve("smoke", "metaworld", "dp3")
     assert config.diffusion["prediction_type"] == "sample"
     torch.manual_seed(0)
-    policy = build_policy(config, policy_context(config, 4, 4, (1.4, 2.6)))
+    policy = build_policy(config, policy_context_for_tests(config, (1.4, 2.6)))
     policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
     assert policy.obs_keys == ("point_cloud_ideal", "proprio")
     batch = {"point_cloud_ideal": torch.rand(8, 2, 64, 3), "proprio": torch.randn(8, 2, 4),

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import assert_learns_on_fixed_batch, require_torch_extra
+from helpers import assert_learns_on_fixed_batch, policy_context_for_tests, require_torch_extra
 
 torch = require_torch_extra()
 
@@ -104,10 +104,10 @@ def test_depth_to_unit_maps_no_return_to_far():
 @pytest.mark.parametrize("policy_name", ["dp", "dp_depth"])
 def test_training_steps_reduce_loss_on_a_fixed_batch(policy_name):
     from harness.budgets import resolve
-    from harness.policy_factory import build_policy, policy_context
+    from harness.policy_factory import build_policy
 
     config = resolve("smoke", "metaworld", policy_name)
-    context = policy_context(config, 4, 4, (1.0, 2.2))
+    context = policy_context_for_tests(config, (1.0, 2.2))
     torch.manual_seed(0)
     policy = build_policy(config, context)
     policy.fit_normalizer({"action": {"min": -np.ones(4), "max": np.ones(4)},
@@ -115,7 +115,8 @@ def test_training_steps_reduce_loss_on_a_fixed_batch(policy_name):
     h, w = config.image_size
     batch = {"rgb": torch.randint(0, 255, (8, 2, h, w, 3), dtype=torch.uint8), "depth": 1 + torch.rand(8, 2, h, w),
              "proprio": torch.randn(8, 2, 4), "action": torch.rand(8, 4, 4) * 2 - 1}
-    assert_learns_on_fixed_batch(policy, batch)
+    # 100 steps: at 60 the ratio sat at the 0.8 threshold (0.82 / 0.818 at two seeds), at 100 it is 0.58-0.65.
+    assert_learns_on_fixed_batch(policy, batch, steps=100)
     policy.eval()
     actions = policy.predict_action({k: v[:1] for k, v in batch.items() if k != "action"})
     assert actions.shape == (1, 4, 4) and torch.isfinite(actions).all()

@@ -16,22 +16,16 @@ def test_unknown_names_list_the_known_ones():
         registry.get("suites", "nope")
 
 
-def test_decorator_registers_and_refuses_a_second_object():
-    @registry.register_policy("test-only-policy")
-    class A:
-        pass
-
-    assert registry.get("policies", "test-only-policy") is A
-    with pytest.raises(HarnessError, match="registered twice"):
-        registry.register_policy("test-only-policy")(type("B", (), {}))
-    del registry._registered["policies"]["test-only-policy"]
+def test_lookups_are_cached_and_kinds_are_checked():
+    assert registry.get("experts", "metaworld-scripted") is registry.get("experts", "metaworld-scripted")
+    with pytest.raises(ValueError, match="unknown registry kind"):
+        registry.names("baselines")
 
 
 def test_demo_and_eval_seed_ranges_are_disjoint():
     demo = {seeding.demo_episode_seed(s, i) for s in (0, 1, seeding.MAX_SEED) for i in (0, 1, 99_999)}
     evals = {seeding.eval_episode_seed(s, i) for s in (0, 1, seeding.MAX_SEED) for i in (0, 1, 99_999)}
     assert not demo & evals
-    assert all(seeding.is_demo_seed(s) for s in demo) and not any(seeding.is_demo_seed(s) for s in evals)
     assert max(demo) < seeding.EVAL_SEED_BASE <= min(evals)
     with pytest.raises(HarnessError):
         seeding.demo_episode_seed(seeding.MAX_SEED + 1, 0)

@@ -5,19 +5,27 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from harness import tables
 from harness.errors import HarnessError
-from harness.report import write_report
+from harness.report import tables
+from harness.report.write import write_report
 
 
 def aggregated(rows):
     return pd.DataFrame([{"note": "", "success_std": np.nan, **row} for row in rows])
 
 
+def by_label(table: pd.DataFrame) -> pd.DataFrame:
+    """Rows are keyed by RowKey; the labels they render to are what a reader sees."""
+    return table.rename(index=tables.row_label)
+
+
 def test_comparison_rows_come_from_runs_and_the_paper_with_dashes_where_missing():
     ours = aggregated([{"policy": "dp3", "budget": "cpu", "task": "push", "success_mean": 90.0},
                        {"policy": "dp3", "budget": "cpu", "task": "button-press-topdown", "success_mean": 80.0}])
-    cells, means = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    keyed_cells, keyed_means = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    assert keyed_cells.index[0] == tables.RowKey("DP3", "ours", "cpu") and keyed_cells.index[2].paper() == \
+        tables.RowKey("DP3", "paper")
+    cells, means = by_label(keyed_cells), by_label(keyed_means)
     assert list(cells.index) == ["DP3 [ours, cpu]", "DP3 (w/o ideal segmentation) [ours, cpu]", "DP3 (paper)",
                                  "DP3 (w/o ideal segmentation) (paper)"]
     assert list(cells.columns[:6]) == ["push", "shelf-place", "stick-pull", "soccer", "bin-picking", "pick-place-wall"]
@@ -25,14 +33,16 @@ def test_comparison_rows_come_from_runs_and_the_paper_with_dashes_where_missing(
     assert (cells.loc["DP3 (w/o ideal segmentation) [ours, cpu]"] == "—").all()  # never run: a row of dashes
     assert cells.loc["DP3 (paper)", "push"] == "96.0" and cells.loc["DP3 (paper)", "button-press-topdown"] == "—"
     assert means.loc["DP3 [ours, cpu]", "Average"] == 85.0
-    delta = tables.with_paper_delta(cells, means)["Δ paper"]
+    delta = by_label(tables.with_paper_delta(keyed_cells, keyed_means))["Δ paper"]
     assert delta["DP3 [ours, cpu]"] == "-6.0"  # push only: 90 - 96
     assert delta["DP3 (w/o ideal segmentation) [ours, cpu]"] == "—" and delta["DP3 (paper)"] == "—"
 
 
 def test_ablation_rows_use_the_papers_printed_average():
-    cells, means = tables.comparison_table(tables.COMPARISONS["ablation_components"], aggregated([]).reindex(
-        columns=["policy", "budget", "note", "task", "success_mean", "success_std"]))
+    cells, means = map(by_label, tables.comparison_table(tables.COMPARISONS["ablation_components"],
+                                                         aggregated([]).reindex(columns=["policy", "budget", "note",
+                                                                                         "task", "success_mean",
+                                                                                         "success_std"])))
     assert means.loc["H3DP (paper)", "Average"] == 59.6
     assert cells.loc["w/o depth layering (paper)", "soccer"] == "59.0"
 
@@ -50,3 +60,18 @@ def test_inference_table_ratios_and_paper_columns():
 def test_unknown_table_is_a_clear_error(tmp_path):
     with pytest.raises(HarnessError, match="unknown table"):
         write_report(tmp_path, tmp_path / "out", ["nope"])
+
+
+def test_summary_average_is_table_1s_aggregation_over_groups():
+    from harness.report.write import summary_table
+
+    rows = [("medium", "basketball", 100.0), ("medium", "sweep", 80.0), ("medium", "hammer", 90.0),
+            ("hard", "push", 40.0)]
+    long = pd.DataFrame([{"suite": "metaworld", "group": g, "task": t, "policy": "h3dp", "budget": "cpu",
+                          "method": tables.RowKey("H3DP", "ours", "cpu"), "source": "ours", "success_mean": s}
+                         for g, t, s in rows])
+    cells, means = summary_table(long)
+    key = tables.RowKey("H3DP", "ours", "cpu")
+    # groups: medium 90, hard 40 -> 65 ± 35.4 (ddof 1); a mean over the 4 tasks would give 77.5 ± 22.8
+    assert means.loc[key, "Average (4)"] == pytest.approx(65.0)
+    assert cells.loc[key, "Average (4)"] == "65.0 ± 35.4"

@@ -31,7 +31,7 @@ def test_run_writes_complete_records(smoke_run):
             assert key in record, key
         assert len(record["dataset"]["content_hash"]) == 64
         assert record["packages"]["torch"].startswith("2.13")
-        assert [e["epoch"] for e in record["evaluations"]] == [0, 2, 4]
+        assert [e["epoch"] for e in record["evaluations"]] == list(range(11))
         evals = [json.loads(line) for line in (run / "eval.jsonl").read_text().splitlines()]
         seeds = [e["seed"] for e in evals[0]["episodes"]]
         assert seeds == [1_000_000_000, 1_000_000_001]  # evaluation seed range, same at every evaluation
@@ -98,9 +98,9 @@ def test_carp_and_dp_dinov2_train_and_evaluate_through_harness_run(smoke_run, tm
     carp = json.loads((runs / "carp" / "smoke" / "seed_0" / "run.json").read_text())
     dino = json.loads((runs / "dp_dinov2" / "smoke" / "seed_0" / "run.json").read_text())
     assert carp["status"] == dino["status"] == "complete"
-    assert [e["epoch"] for e in carp["evaluations"]] == [0, 4, 6]  # none in the tokenizer phase (epochs 1-2)
+    assert [e["epoch"] for e in carp["evaluations"]] == [0, *range(3, 13)]  # none in the tokenizer phase (1-2)
     phases = [json.loads(line)["phase"] for line in (runs / "carp" / "smoke" / "seed_0" / "train.jsonl").open()]
-    assert phases == ["tokenizer"] * 2 + ["policy"] * 4
+    assert phases == ["tokenizer"] * 2 + ["policy"] * 10
     assert dino["policy_provenance"]["encoder_weights"] == "random"
     assert dino["config"]["policy_options"]["weights"] == "random"
     table = (out / "report" / "per_task_smoke.md").read_text()
@@ -111,7 +111,7 @@ def test_report_writes_every_table_and_the_latex_compiles(smoke_run, tmp_path):
     import shutil
     import subprocess
 
-    from harness.report import TABLE_NAMES
+    from harness.report.write import TABLE_NAMES
 
     _, root = smoke_run
     out = tmp_path / "report"

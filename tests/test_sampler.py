@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from harness.demo_store import DemoDataset, DemoWriter
+from harness.budgets import WindowSpec
+from harness.data.demo_store import DemoDataset, DemoWriter
+from harness.data.sampler import WindowSampler, compute_stats
 from harness.errors import HarnessError
-from harness.sampler import WindowSampler, WindowSpec, compute_stats, split_episodes
 
 
 @pytest.fixture()
@@ -57,10 +58,12 @@ def test_bad_horizons_and_missing_keys(dataset):
         WindowSampler(dataset, WindowSpec(2, 2, 4), ("rgb",))
 
 
-def test_stats_and_split(dataset):
+def test_stats_and_pixel_samples(dataset):
     stats = compute_stats(dataset, ("action",))
     assert stats["action"]["min"][0] == 0 and stats["action"]["max"][0] == 70
     np.testing.assert_allclose(stats["action"]["mean"][0], 35.0)
-    train, val = split_episodes(10, 0.2, seed=0)
-    assert len(val) == 2 and sorted(train + val) == list(range(10))
-    assert split_episodes(10, 0.2, seed=0) == (train, val)
+    assert "depth" not in stats  # only what the policy's DataRequest names
+    sampled = compute_stats(dataset, ("action",), pixel_sample_keys=("depth",))["depth"]["sample"]
+    assert sampled.size == 8 * 16 and 1.0 <= sampled.min() and sampled.max() <= 1.007
+    with pytest.raises(HarnessError, match="an image key"):
+        compute_stats(dataset, ("depth",))

@@ -1,17 +1,22 @@
 """Trainer: resume after a crash from `latest`, never redoing a finished evaluation."""
 
 import dataclasses
+import json
 
 import pytest
-from helpers import require_torch_extra, write_random_store
+from helpers import policy_context_for_tests, require_torch_extra, write_random_store
 
 torch = require_torch_extra()
 
-from harness.budgets import resolve  # noqa: E402
-from harness.policy_factory import build_policy, policy_context  # noqa: E402
-from harness.results_store import RunDir, read_jsonl  # noqa: E402
-from harness.sampler import WindowSampler, WindowSpec, compute_stats  # noqa: E402
-from harness.trainer import Trainer  # noqa: E402
+from harness.budgets import WindowSpec, resolve  # noqa: E402
+from harness.data.sampler import WindowSampler, compute_stats  # noqa: E402
+from harness.policy_factory import build_policy  # noqa: E402
+from harness.runs import RunDir, RunIdentity  # noqa: E402
+from harness.train.trainer import Trainer  # noqa: E402
+
+
+def eval_log(run_dir):
+    return [json.loads(line) for line in run_dir.eval_log.read_text().splitlines()]
 
 
 class Crash(Exception):
@@ -24,14 +29,15 @@ def setup(tmp_path):
     config = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=5, eval_every_epochs=2,
                                                                    checkpoint_every_epochs=1, batch_size=16))
     dataset = write_random_store(tmp_path / "d.zarr", config.image_size)
-    context = policy_context(config, 4, 4, (1.0, 2.2))
+    context = policy_context_for_tests(config, (1.0, 2.2))
 
     def make_trainer(evaluate, on_epoch_end=None):
         torch.manual_seed(0)
         policy = build_policy(config, context)
         policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
         sampler = WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys)
-        return Trainer(policy, sampler, config.train, RunDir(tmp_path / "runs", "s", "t", "dp", "smoke", 0), seed=0,
+        run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
+        return Trainer(policy, sampler, config.train, run_dir, seed=0,
                        evaluate=evaluate, progress=False, on_epoch_end=on_epoch_end)
 
     return make_trainer, tmp_path
@@ -52,8 +58,8 @@ def test_resume_continues_from_latest_and_keeps_finished_evaluations(setup):
     with pytest.raises(Crash):
         make_trainer(evaluate, crash_after_three).fit()
     assert calls == [0, 2]
-    run_dir = RunDir(tmp_path / "runs", "s", "t", "dp", "smoke", 0)
-    assert [row["epoch"] for row in read_jsonl(run_dir.eval_log)] == [0, 2]
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
+    assert [row["epoch"] for row in eval_log(run_dir)] == [0, 2]
     weights_at_crash = torch.load(run_dir.checkpoint, weights_only=False)["policy"]
 
     resumed = make_trainer(evaluate)
@@ -63,7 +69,7 @@ def test_resume_continues_from_latest_and_keeps_finished_evaluations(setup):
     state = resumed.fit()
     assert calls == [0, 2, 4, 5]  # 0 and 2 were not redone; 5 is the final epoch
     assert [row["epoch"] for row in state.train_history] == [1, 2, 3, 4, 5]
-    assert [row["epoch"] for row in read_jsonl(run_dir.eval_log)] == [0, 2, 4, 5]
+    assert [row["epoch"] for row in eval_log(run_dir)] == [0, 2, 4, 5]
     assert state.step == 5 * resumed.steps_per_epoch
 
 
@@ -71,7 +77,7 @@ def test_unreadable_checkpoint_is_a_clear_error(setup):
     from harness.errors import HarnessError
 
     make_trainer, tmp_path = setup
-    run_dir = RunDir(tmp_path / "runs", "s", "t", "dp", "smoke", 0)
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
     run_dir.checkpoint.parent.mkdir(parents=True)
     run_dir.checkpoint.write_bytes(b"garbage")
     with pytest.raises(HarnessError, match="unreadable"):
@@ -81,13 +87,13 @@ def test_unreadable_checkpoint_is_a_clear_error(setup):
 
 def test_ema_copy_takes_excluded_parameters_from_the_live_model(tmp_path):
     config = resolve("smoke", "metaworld", "h3dp")
-    context = policy_context(config, 4, 4, (1.4, 2.6))
+    context = policy_context_for_tests(config, (1.4, 2.6))
     dataset = write_random_store(tmp_path / "d.zarr", config.image_size, episodes=1, length=8)
     policy = build_policy(config, context)
-    policy.fit_normalizer(compute_stats(dataset, ("action", "proprio", "depth")))
+    policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
     train = dataclasses.replace(config.train, batch_size=2)  # several steps, so the EMA lags the live weights
     trainer = Trainer(policy, WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys), train,
-                      RunDir(tmp_path / "runs", "s", "t", "h3dp", "smoke", 0), seed=0, progress=False)
+                      RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "h3dp", "smoke", 0)), seed=0, progress=False)
     trainer._train_epoch(type("Bar", (), {"update": lambda *a: None, "set_postfix": lambda *a, **k: None})())
     ema_policy = trainer.eval_policy()
     torch.testing.assert_close(ema_policy.quantizer.codebooks, policy.quantizer.codebooks)

@@ -11,9 +11,10 @@ from pathlib import Path
 from tqdm import tqdm
 
 from harness import provenance, registry, seeding
-from harness.demo_store import DemoWriter, check_output_dir
+from harness.budgets import native_image_size
+from harness.data.demo_store import DemoWriter, check_output_dir
 from harness.errors import HarnessError
-from harness.rollout import run_episode
+from harness.suites.rollout import run_episode
 from harness.suites.base import Suite
 
 # Every observation key the env returns is recorded: rgb, depth, proprio, state and, for suites
@@ -62,12 +63,13 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
     name, expert = make_expert(suite, expert_name, task)
     max_attempts = max_attempts or 4 * episodes
     started = time.perf_counter()
+    image_size = tuple(image_size or native_image_size(suite.name))
     env = suite.make_env(task, image_size=image_size, camera=camera)
     attrs = {
         "suite": suite.name, "task": task, "simulator_versions": suite.versions(),
         "expert": name, "expert_kind": getattr(expert, "kind", "unknown"), "seed": seed,
         "episode_seed_scheme": f"demo_episode_seed(seed, i) = seed * {seeding.EPISODES_PER_SEED} + i",
-        "image_size": list(image_size or suite.config.image_size),
+        "image_size": list(image_size),
         "max_episode_steps": env.max_episode_steps, "shadows": suite.config.shadows,
         "point_cloud": suite.config.point_cloud,
         "provenance": provenance.environment(),

@@ -18,13 +18,16 @@ renamed into place only when complete, so a crash never leaves a half dataset un
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
+import uuid
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from harness.atomic import HOST
 from harness.errors import HarnessError
 
 FORMAT = "h3dp-bench/demo-v1"
@@ -64,12 +67,32 @@ def _hash_episode(hasher: Any, seed: int, episode: dict[str, np.ndarray]) -> Non
         hasher.update(arr.tobytes())
 
 
+def is_demo_store(path: Path) -> bool:
+    """True for a folder that is recognisably one of our demo stores (zarr v3 metadata whose
+    attributes name this format): the only thing `--overwrite` may replace."""
+    try:
+        meta = json.loads((Path(path) / "zarr.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and (meta.get("attributes") or {}).get("format") == FORMAT
+
+
 def check_output_dir(out: Path, overwrite: bool) -> None:
-    """Refuse to write over existing work unless asked to."""
+    """Refuse to write over existing work unless asked to, and never over anything but a demo store."""
+    out = Path(out)
     if out.exists() and not out.is_dir():
         raise HarnessError(f"output {out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise HarnessError(f"output {out} exists and is not empty; pass --overwrite to replace it")
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise HarnessError(f"output {out} exists and is not empty; pass --overwrite to replace it")
+        if not is_demo_store(out):
+            raise HarnessError(f"output {out} is not a demo store; --overwrite replaces only a dataset, "
+                               "never another folder")
+    parent = next((p for p in (out, *out.parents) if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise HarnessError(f"output {out}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise HarnessError(f"output {out}: {parent} is not writable")
 
 
 class DemoWriter:
@@ -82,9 +105,8 @@ class DemoWriter:
         check_output_dir(self.out, overwrite)
         self.overwrite = overwrite
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.out.parent / f".{self.out.name}.tmp-{os.getpid()}"
-        if self.tmp.exists():
-            shutil.rmtree(self.tmp)
+        # A name `remove_stale_temps` recognises once this process is dead.
+        self.tmp = self.out.parent / f".{self.out.name}.{HOST}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp"
         self.root = zarr.open_group(str(self.tmp), mode="w")
         self.root.attrs.update({"format": FORMAT, "depth_scale": DEPTH_SCALE, **attrs})
         self.data = self.root.require_group("data")
@@ -133,8 +155,13 @@ class DemoWriter:
         content_hash = self._hasher.hexdigest()
         self.root.attrs.update({**(extra_attrs or {}), "content_hash": content_hash,
                                 "n_episodes": self.n_episodes, "n_frames": self._episode_ends[-1]})
+        if self.out.exists() and not self.overwrite:
+            # Another process finished the same store meanwhile: keep the finished one.
+            raise HarnessError(f"output {self.out} appeared while collecting (another process?); "
+                               "kept it; pass --overwrite to replace it")
         if self.out.exists():
-            # Only reached with overwrite=True: move the old copy aside until the new one is in place.
+            check_output_dir(self.out, overwrite=True)
+            # Move the old copy aside until the new one is in place.
             old = self.out.parent / f".{self.out.name}.old-{os.getpid()}"
             os.replace(self.out, old)
             os.replace(self.tmp, self.out)

@@ -9,27 +9,11 @@ sees the start of every episode and learns to stop at its end.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from harness.demo_store import DemoDataset
+from harness.budgets import WindowSpec
+from harness.data.demo_store import POINT_CLOUD_PREFIX, DemoDataset
 from harness.errors import HarnessError
-
-
-@dataclass(frozen=True)
-class WindowSpec:
-    obs_horizon: int  # T_o
-    action_horizon: int  # T_a
-    pred_horizon: int  # T_p
-
-    def __post_init__(self):
-        if not (1 <= self.obs_horizon <= self.pred_horizon and 1 <= self.action_horizon):
-            raise HarnessError(f"bad horizons T_o={self.obs_horizon}, T_a={self.action_horizon}, "
-                               f"T_p={self.pred_horizon}: need 1 <= T_o <= T_p and T_a >= 1")
-        if self.obs_horizon - 1 + self.action_horizon > self.pred_horizon:
-            raise HarnessError(f"T_o - 1 + T_a = {self.obs_horizon - 1 + self.action_horizon} exceeds "
-                               f"T_p = {self.pred_horizon}: executed actions must lie in the prediction")
 
 
 class WindowSampler:
@@ -75,32 +59,28 @@ class WindowSampler:
         return sample
 
 
-def split_episodes(n_episodes: int, val_fraction: float, seed: int) -> tuple[list[int], list[int]]:
-    """A seeded train/validation split of episode indices (validation may be empty)."""
-    order = np.random.default_rng(seed).permutation(n_episodes)
-    n_val = int(round(n_episodes * val_fraction))
-    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
-
-
 IMAGE_STAT_FRAMES = 200
 IMAGE_STAT_SAMPLE = 200_000
 
 
-def compute_stats(dataset: DemoDataset, keys: tuple[str, ...], seed: int = 0) -> dict[str, dict[str, np.ndarray]]:
-    """Per-dimension min/max/mean/std of low-dimensional keys over all frames. Image keys (depth)
-    get scalar statistics over up to 200 evenly spaced frames and a random `sample` of pixel values
-    (for data-driven layerings such as H3DP's GMM variant)."""
-    stats = {}
-    for key in keys:
-        if dataset.arrays[key].ndim > 2:
-            frames = np.linspace(0, dataset.n_frames - 1, min(IMAGE_STAT_FRAMES, dataset.n_frames)).astype(int)
-            pixels = np.concatenate([dataset.read(key, int(i), int(i) + 1).ravel() for i in frames])
-            rng = np.random.default_rng(seed)
-            stats[key] = {"min": pixels.min(), "max": pixels.max(), "mean": pixels.mean(), "std": pixels.std(),
-                          "sample": rng.choice(pixels, min(IMAGE_STAT_SAMPLE, pixels.size), replace=False)}
+def compute_stats(dataset: DemoDataset, stats_keys: tuple[str, ...], pixel_sample_keys: tuple[str, ...] = (),
+                  seed: int = 0) -> dict[str, dict[str, np.ndarray]]:
+    """Per-dimension min/max/mean/std of low-dimensional keys over all frames (of point clouds per
+    coordinate over every point of every frame, as DP3 fits them), and for image keys a seeded random
+    `sample` of pixel values from up to 200 evenly spaced frames (what a policy's `DataRequest` asks for)."""
+    stats: dict[str, dict[str, np.ndarray]] = {}
+    for key in stats_keys:
+        if key not in dataset.arrays:
             continue
         values = dataset.read(key, 0, dataset.n_frames).astype(np.float64)
-        values = values.reshape(len(values), -1)
-        stats[key] = {"min": values.min(0), "max": values.max(0), "mean": values.mean(0),
-                      "std": values.std(0)}
+        if key.startswith(POINT_CLOUD_PREFIX):
+            values = values.reshape(-1, values.shape[-1])
+        elif values.ndim > 2:
+            raise HarnessError(f"statistics of {key!r}: an image key; request a pixel sample instead")
+        stats[key] = {"min": values.min(0), "max": values.max(0), "mean": values.mean(0), "std": values.std(0)}
+    for key in pixel_sample_keys:
+        frames = np.linspace(0, dataset.n_frames - 1, min(IMAGE_STAT_FRAMES, dataset.n_frames)).astype(int)
+        pixels = np.concatenate([dataset.read(key, int(i), int(i) + 1).ravel() for i in frames])
+        rng = np.random.default_rng(seed)
+        stats.setdefault(key, {})["sample"] = rng.choice(pixels, min(IMAGE_STAT_SAMPLE, pixels.size), replace=False)
     return stats

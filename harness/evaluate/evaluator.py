@@ -16,11 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from harness import registry, seeding
+from harness import seeding
+from harness.atomic import write_atomic
 from harness.budgets import RunConfig
-from harness.executors import SYNC, ChunkActor, Execution
-from harness.results_store import write_atomic
-from harness.rollout import run_episode
+from harness.devices import egl_device_for_worker
+from harness.evaluate.executors import SYNC, ChunkActor, Execution
+from harness.runs import RunDir
+from harness.suites.base import Suite
+from harness.suites.rollout import run_episode
 
 
 @dataclass
@@ -36,15 +39,23 @@ class EvalResult:
 _worker: dict[str, Any] = {}
 
 
-def _worker_setup(threads: int) -> None:
+def _worker_setup(threads: int, egl_devices: list[str | None]) -> None:
+    """Runs first in each spawned worker: its CPU threads, and the GPU it renders on (before MuJoCo
+    is imported, which reads MUJOCO_EGL_DEVICE_ID once)."""
+    import multiprocessing
+
     import torch
 
     torch.set_num_threads(threads)
+    identity = multiprocessing.current_process()._identity
+    egl = egl_devices[(identity[0] - 1) % len(egl_devices)] if identity and egl_devices else None
+    if egl is not None:
+        os.environ["MUJOCO_EGL_DEVICE_ID"] = egl
 
 
-def _build(config: RunConfig, task: str, context, weights_path: str | None, policy=None):
-    suite = registry.get("suites", config.suite)()
-    env = suite.make_env(task, image_size=tuple(config.image_size))
+def _build(config: RunConfig, suite: Suite, task: str, context, weights_path: str | None, device: str,
+           policy=None):
+    env = suite.make_env(task, image_size=tuple(config.image_size), camera=config.camera)
     if policy is None:
         import torch
 
@@ -52,17 +63,18 @@ def _build(config: RunConfig, task: str, context, weights_path: str | None, poli
 
         policy = build_policy(config, context)
         policy.load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
+        policy.to(device)
     policy.eval()
     return env, policy
 
 
 def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
-                  execution: Execution):
+                  execution: Execution, device: str):
     import time
 
     import imageio
 
-    actor = ChunkActor(policy, config.horizons["obs"], config.horizons["action"], config.horizons["pred"], execution)
+    actor = ChunkActor(policy, config.horizons, execution, device)
     results = []
     for index, seed in enumerate(seeds):
         actor.reset()
@@ -82,30 +94,35 @@ def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: s
     return results
 
 
-def _worker_evaluate(config: RunConfig, task: str, context, weights_path: str, seeds: list[int],
-                     video_dir: str | None, videos: int, execution: Execution) -> list[dict[str, Any]]:
+def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weights_path: str, seeds: list[int],
+                     video_dir: str | None, videos: int, execution: Execution, device: str) -> list[dict[str, Any]]:
     import torch
 
     key = (task, config.hash())
     if _worker.get("key") != key:
         if "env" in _worker:
             _worker["env"].close()
-        _worker["env"], _worker["policy"] = _build(config, task, context, weights_path)
+        _worker["env"], _worker["policy"] = _build(config, suite, task, context, weights_path, device)
         _worker["key"] = key
     else:
         _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
-    return _run_episodes(_worker["env"], _worker["policy"], config, seeds, video_dir, videos, execution)
+    return _run_episodes(_worker["env"], _worker["policy"], config, seeds, video_dir, videos, execution, device)
 
 
 class Evaluator:
-    def __init__(self, config: RunConfig, task: str, context, seed: int, work_dir: Path,
-                 execution: Execution = SYNC):
+    """Closed-loop evaluation of one run's policy on its suite's task (the Suite object itself, so a
+    custom suite config is evaluated as it was trained), on the run seed's evaluation episodes."""
+
+    def __init__(self, config: RunConfig, suite: Suite, task: str, context, seed: int, run_dir: RunDir,
+                 execution: Execution = SYNC, device: str = "cpu"):
         self.config = config
+        self.device = str(device)  # the policy copies of the workers run here
+        self.suite = suite
         self.execution = execution
         self.task = task
         self.context = context
         self.seed = seed
-        self.work_dir = Path(work_dir)
+        self.run_dir = run_dir
         self.workers = max(1, config.eval.workers)
         self._pool: ProcessPoolExecutor | None = None
         self._local: tuple[Any, Any] | None = None
@@ -117,7 +134,9 @@ class Evaluator:
         """Roll out `policy` (its current weights) on the first `episodes` evaluation seeds."""
         import torch
 
-        seeds = self.seeds(episodes or self.config.eval.episodes)
+        seeds = self.seeds(self.config.eval.episodes if episodes is None else episodes)
+        if not seeds:
+            raise ValueError("an evaluation needs at least one episode")
         videos = self.config.eval.videos if video_dir else 0
         video = str(video_dir) if video_dir else None
         was_training = policy.training
@@ -125,20 +144,23 @@ class Evaluator:
         try:
             if self.workers == 1:
                 if self._local is None:
-                    self._local = _build(self.config, self.task, self.context, None, policy=policy)
+                    self._local = _build(self.config, self.suite, self.task, self.context, None, self.device,
+                                         policy=policy)
                 env, _ = self._local
-                results = _run_episodes(env, policy, self.config, seeds, video, videos, self.execution)
+                results = _run_episodes(env, policy, self.config, seeds, video, videos, self.execution, self.device)
             else:
-                weights = self.work_dir / "eval_weights.pt"
+                weights = self.run_dir.eval_weights
                 state = policy.state_dict()
                 write_atomic(weights, lambda tmp: torch.save(state, tmp))
                 if self._pool is None:
                     threads = max(1, (os.cpu_count() or 1) // self.workers)
+                    egl = [egl_device_for_worker(i) for i in range(self.workers)] if self.device != "cpu" else []
                     self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),
-                                                     initializer=_worker_setup, initargs=(threads,))
+                                                     initializer=_worker_setup, initargs=(threads, egl))
                 shares = [seeds[i::self.workers] for i in range(self.workers) if seeds[i::self.workers]]
-                futures = [self._pool.submit(_worker_evaluate, self.config, self.task, self.context, str(weights),
-                                             share, video if i == 0 else None, videos, self.execution)
+                futures = [self._pool.submit(_worker_evaluate, self.config, self.suite, self.task, self.context,
+                                             str(weights), share, video if i == 0 else None, videos, self.execution,
+                                             self.device)
                            for i, share in enumerate(shares)]
                 by_seed = {r["seed"]: r for f in futures for r in f.result()}
                 results = [by_seed[s] for s in seeds]

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from harness.budgets import WindowSpec
+
 
 @dataclass(frozen=True)
 class Execution:
@@ -40,11 +42,12 @@ SYNC = Execution()
 class ChunkActor:
     """A per-step actor for `run_episode` around a chunk-predicting policy."""
 
-    def __init__(self, policy, obs_horizon: int, action_horizon: int, pred_horizon: int,
-                 execution: Execution = SYNC):
+    def __init__(self, policy, spec: WindowSpec, execution: Execution = SYNC, device: str = "cpu"):
         self.policy = policy
-        self.obs_horizon, self.action_horizon = obs_horizon, action_horizon
-        self.coverage = pred_horizon - obs_horizon + 1  # future steps one chunk predicts
+        self.device = device  # where the policy's weights live; observations go there
+        obs_horizon = spec.obs_horizon
+        self.obs_horizon, self.action_horizon = obs_horizon, spec.action_horizon
+        self.coverage = spec.pred_horizon - obs_horizon + 1  # future steps one chunk predicts
         self.execution = execution
         self.history: collections.deque = collections.deque(maxlen=obs_horizon)
         self.chunks: list[tuple[int, np.ndarray]] = []  # (first step covered, its actions), oldest first
@@ -63,7 +66,7 @@ class ChunkActor:
         import torch
 
         started = time.perf_counter()
-        batch = {key: torch.from_numpy(value)[None] for key, value in window.items()}
+        batch = {key: torch.from_numpy(value)[None].to(self.device) for key, value in window.items()}
         chunk = self.policy.predict_action(batch)[0].cpu().numpy()
         self.inference_seconds.append(time.perf_counter() - started)
         return chunk[self.obs_horizon - 1:]

@@ -2,7 +2,9 @@
 
 Per seed: on MetaWorld, Adroit and DexArt the success rate is the mean of the 5 highest evaluation
 success rates over training; elsewhere the single highest. Across seeds: mean and (population)
-standard deviation.
+standard deviation. Table 1's Average: the mean of the benchmark-group means ± their sample
+standard deviation (ddof = 1), which recomputes the paper's 75.5 ± 18.6 for H3DP from its
+per-task table.
 """
 
 from __future__ import annotations
@@ -16,6 +18,13 @@ TOP_K = {"metaworld": 5, "adroit": 5, "dexart": 5}
 
 def top_k_for_suite(suite: str) -> int:
     return TOP_K.get(suite, 1)
+
+
+def top_k_phrase(k: int, evaluations: int) -> str:
+    """What `top_k_success` computed, in words: with k or fewer evaluations it is their mean, not a top-k."""
+    if evaluations <= k:
+        return f"mean of {evaluations} evaluation{'s' if evaluations != 1 else ''}"
+    return f"top-{k}" if k > 1 else "best"
 
 
 def top_k_success(evaluations: Sequence[float], k: int) -> float:
@@ -34,3 +43,12 @@ def across_seeds(per_seed: Sequence[float]) -> tuple[float, float]:
     if values.size == 0:
         raise ValueError("no seeds")
     return float(values.mean()), float(values.std())
+
+
+def paper_average(group_means: Sequence[float]) -> tuple[float, float]:
+    """Table 1's Average over benchmark groups: (mean of the group means, their sample std with
+    ddof = 1; NaN for a single group, which has no spread)."""
+    values = np.asarray(group_means, dtype=np.float64)
+    if values.size == 0:
+        raise ValueError("no groups")
+    return float(values.mean()), float(values.std(ddof=1)) if values.size > 1 else float("nan")

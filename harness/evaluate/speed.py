@@ -18,9 +18,9 @@ import pandas as pd
 from tqdm import tqdm
 
 from harness import registry, seeding
+from harness.atomic import write_text_atomic
 from harness.budgets import resolve, with_options
-from harness.executors import ChunkActor, Execution
-from harness.results_store import write_text_atomic
+from harness.evaluate.executors import ChunkActor, Execution
 
 MODES = (Execution(), Execution(asynchronous=True), Execution(asynchronous=True, temporal_ensemble=0.01))
 
@@ -55,10 +55,10 @@ def bench_inference(suite_name: str, task: str, policies: list[str], budget: str
     rows = []
     for name in tqdm(policies, desc="policies", disable=not progress):
         config = with_options(resolve(budget, suite.name, name, suite.group_of(task)), options)
-        env = suite.make_env(task, image_size=tuple(config.image_size))
+        env = suite.make_env(task, image_size=tuple(config.image_size), camera=config.camera)
         try:
             proprio_dim = env.reset(seed)["proprio"].shape[0]
-            context = policy_context(config, env.action_dim, proprio_dim, suite.config.depth_range_m)
+            context = policy_context(config, suite.config, env.action_dim, proprio_dim)
             torch.manual_seed(0)
             policy = build_policy(config, context)
             policy.fit_normalizer({k: {"min": -np.ones(d), "max": np.ones(d)}
@@ -67,10 +67,9 @@ def bench_inference(suite_name: str, task: str, policies: list[str], budget: str
             zero = np.zeros(context.action_dim, dtype=np.float32)
             env_seconds = _timed_steps(env, lambda _obs, action=zero: action, seed, steps)
             for execution in MODES:
-                actor = ChunkActor(policy, config.horizons["obs"], config.horizons["action"],
-                                   config.horizons["pred"], execution)
+                actor = ChunkActor(policy, config.horizons, execution)
                 actor.reset()
-                _timed_steps(env, actor, seed, 2 * config.horizons["action"])  # warm-up, not counted
+                _timed_steps(env, actor, seed, 2 * config.horizons.action_horizon)  # warm-up, not counted
                 actor.reset()  # also stops the warm-up's worker
                 actor.inference_seconds.clear()
                 try:
@@ -80,7 +79,7 @@ def bench_inference(suite_name: str, task: str, policies: list[str], budget: str
                 rows.append({"policy": name, "budget": budget, "mode": execution.label(), "fps": steps / seconds,
                              "inference_ms": 1000 * statistics.median(actor.inference_seconds),
                              "predictions": len(actor.inference_seconds), "env_step_ms": 1000 * env_seconds / steps,
-                             "action_horizon": config.horizons["action"], "steps": steps,
+                             "action_horizon": config.horizons.action_horizon, "steps": steps,
                              "threads": torch.get_num_threads()})
         finally:
             env.close()

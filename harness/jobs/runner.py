@@ -12,13 +12,15 @@ from pathlib import Path
 from typing import Any
 
 from harness import provenance
+from harness.atomic import now, remove_stale_temps, write_atomic
 from harness.budgets import RunConfig
-from harness.collect import collect
-from harness.demo_store import DemoDataset
+from harness.data.collect import collect
+from harness.data.demo_store import DemoDataset
+from harness.data.sampler import WindowSampler, compute_stats
 from harness.errors import HarnessError
-from harness.metrics import top_k_for_suite, top_k_success
-from harness.results_store import RunDir, now, write_atomic
-from harness.sampler import WindowSampler, WindowSpec, compute_stats
+from harness.evaluate.metrics import top_k_for_suite, top_k_phrase, top_k_success
+from harness.locks import Lock
+from harness.runs import DatasetRef, Evaluation, RunDir, RunIdentity, RunRecord, RunTimings
 from harness.suites.base import Suite
 
 # Datasets up to this size are decoded into RAM for training; larger ones are read lazily.
@@ -31,88 +33,154 @@ DATASET_LAYOUT = "rgbd-pc"
 
 def demo_path(data_root: Path, suite: Suite, task: str, config: RunConfig) -> Path:
     h, w = config.image_size
-    name = f"{h}x{w}_n{config.demos}_seed{config.demo_seed}_{DATASET_LAYOUT}.zarr"
+    camera = f"{config.camera}_" if config.camera else ""  # the suite's default camera keeps the plain name
+    name = f"{camera}{h}x{w}_n{config.demos}_seed{config.demo_seed}_{DATASET_LAYOUT}.zarr"
     return Path(data_root) / suite.name / task / name
 
 
-def ensure_demos(suite: Suite, task: str, config: RunConfig, data_root: Path, progress: bool) -> DemoDataset:
-    """The run's demonstrations: collected once per (task, size, count, seed) and reused."""
+def ensure_demos(suite: Suite, task: str, config: RunConfig, data_root: Path, progress: bool,
+                 verify: bool = True) -> tuple[DemoDataset, bool]:
+    """The run's demonstrations, collected once per (task, size, count, seed) and reused; verified
+    against their content hash unless `verify` is off. Collection holds the store's lock, so a
+    second process waits for the first one's store instead of collecting it again."""
     path = demo_path(data_root, suite, task, config)
-    if not path.exists():
-        result = collect(suite, task, config.demos, config.demo_seed, path, image_size=tuple(config.image_size),
-                         progress=progress)
-        print(f"{task}: {result.summary_line()}")
-    return DemoDataset(path)
+    remove_stale_temps(path.parent)
+    lock = Lock(path.parent / f".{path.name}.lock")
+    lock.acquire(wait=True, on_wait=lambda holder: print(f"{task}: waiting for {holder} to finish {path}"))
+    try:
+        if not path.exists():
+            result = collect(suite, task, config.demos, config.demo_seed, path, image_size=tuple(config.image_size),
+                             camera=config.camera, progress=progress)
+            print(f"{task}: {result.summary_line()}")
+            return DemoDataset(path), True  # its hash was computed from the data just written
+    finally:
+        lock.release()
+    dataset = DemoDataset(path)
+    if verify:
+        dataset.verify()
+    return dataset, verify
+
+
+def config_differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
+    """`key: old -> new` for every leaf that differs between two config dicts."""
+    lines = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key, "(absent)"), new.get(key, "(absent)")
+        if isinstance(a, dict) and isinstance(b, dict):
+            lines += config_differences(a, b, f"{prefix}{key}.")
+        elif a != b:
+            lines.append(f"{prefix}{key}: {a} -> {b}")
+    return lines
+
+
+def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRecord | None:
+    """Under the run's lock: the previous record to continue, after checking that its config is
+    this one (or wiping the run with `restart`). Returns None for a fresh start."""
+    remove_stale_temps(run_dir.path)
+    if restart:  # before reading the record: --restart also clears an unreadable one
+        existing = [p for p in (run_dir.checkpoint, run_dir.weights, run_dir.eval_log, run_dir.train_log,
+                                run_dir.record_path) if p.exists()]
+        for path in existing:
+            path.unlink()
+        if existing:
+            print(f"restart {run_dir.path}: previous checkpoint and record removed")
+        return None
+    previous = run_dir.record()
+    if previous is None:
+        return None
+    if previous.config_hash != config.hash():
+        if previous.status != "complete" and not run_dir.checkpoint.exists():
+            return None  # nothing was trained under the old config: start afresh
+        changed = config_differences(previous.config.to_dict(), config.to_dict())
+        raise HarnessError(f"{run_dir.path} holds a {previous.status} run under another config "
+                           f"({'; '.join(changed) or 'hash ' + previous.config_hash}); re-run with --restart to "
+                           "start it afresh, or use another --out")
+    if previous.status == "running":
+        print(f"resume {run_dir.path}: it was interrupted (status 'running', no live process holds it)")
+    return previous
 
 
 def policy_metrics(eval_history: list[dict[str, Any]], suite: str) -> dict[str, Any]:
+    """The RunRecord's metric fields from the trainer's evaluation history."""
     trained = [row for row in eval_history if row["epoch"] > 0]
     k = top_k_for_suite(suite)
     rates = [row["success_rate"] for row in trained]
     untrained = [row["success_rate"] for row in eval_history if row["epoch"] == 0]
     return {"top_k": k, "success_top_k": top_k_success(rates, k) if rates else None,
             "success_final": rates[-1] if rates else None, "success_untrained": untrained[0] if untrained else None,
-            "evaluations": [{"epoch": row["epoch"], "success_rate": row["success_rate"]} for row in eval_history]}
+            "evaluations": [Evaluation(row["epoch"], row["success_rate"]) for row in eval_history]}
 
 
 def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Path, data_root: Path,
-            progress: bool = True) -> dict[str, Any]:
+            progress: bool = True, logger: str = "none", restart: bool = False,
+            verify: bool = True) -> RunRecord | None:
+    """One run under its directory's lock; None when another live process holds that lock."""
+    suite.check_task(task)
+    identity = RunIdentity(suite.name, task, config.policy, config.budget, seed)
+    run_dir = RunDir.of(out_root, identity)
+    lock = Lock(run_dir.lock)
+    if not lock.acquire(wait=False):
+        print(f"skip {run_dir.path} (in use by {lock.holder()})")
+        return None
+    try:
+        return _run_locked(suite, task, config, identity, run_dir, Path(data_root), progress, logger, restart, verify)
+    finally:
+        lock.release()
+
+
+def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentity, run_dir: RunDir,
+                data_root: Path, progress: bool, logger: str, restart: bool, verify: bool) -> RunRecord:
     import torch
 
-    from harness.evaluator import Evaluator
-    from harness.policy_factory import build_policy, context_for_dataset
-    from harness.trainer import Trainer, seed_everything
+    from harness.evaluate.evaluator import Evaluator
+    from harness.policy_factory import build_policy, policy_context_for
+    from harness.train.loggers import open_logger
+    from harness.train.trainer import Trainer, seed_everything
 
-    suite.check_task(task)
-    run_dir = RunDir(out_root, suite.name, task, config.policy, config.budget, seed)
-    config_hash = config.hash()
-    if run_dir.is_complete(config_hash):
-        record = run_dir.record()
+    seed, config_hash = identity.seed, config.hash()
+    previous = _prepare_run_dir(run_dir, config, restart)
+    if previous is not None and previous.status == "complete":
         print(f"skip {run_dir.path} (complete)")
-        return record
-    dataset = ensure_demos(suite, task, config, data_root, progress)
-    record: dict[str, Any] = {
-        "status": "running", "suite": suite.name, "task": task, "group": suite.group_of(task),
-        "policy": config.policy, "budget": config.budget, "seed": seed, "config": config.to_dict(),
-        "config_hash": config_hash, "simulator_versions": suite.versions(), **provenance.environment(),
-        "suite_config": dataclasses.asdict(suite.config),
-        "dataset": {"path": str(dataset.path), "content_hash": dataset.content_hash, "episodes": dataset.n_episodes,
-                    "frames": dataset.n_frames, "expert_success_rate": dataset.attrs.get("expert_success_rate")},
-        "started": (run_dir.record() or {}).get("started", now()),
-    }
+        return previous
+    dataset, verified = ensure_demos(suite, task, config, data_root, progress, verify)
+    record = RunRecord(
+        identity=identity, group=suite.group_of(task), config=config, config_hash=config_hash,
+        dataset=DatasetRef(str(dataset.path), dataset.content_hash, dataset.n_episodes, dataset.n_frames,
+                           dataset.attrs.get("expert_success_rate"), verified),
+        suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
+        **provenance.environment(), started=previous.started if previous else now())
     run_dir.write_record(record)
     evaluator = None
     started = time.perf_counter()
     try:
-        spec = WindowSpec(config.horizons["obs"], config.horizons["action"], config.horizons["pred"])
-        context = context_for_dataset(config, dataset, suite)
+        context = policy_context_for(config, suite, dataset)
         seed_everything(seed)
         policy = build_policy(config, context)
-        record["policy_provenance"] = policy.provenance()
+        record.policy_provenance = policy.provenance()
         run_dir.write_record(record)
-        stats = compute_stats(dataset, tuple(k for k in policy.normalized_keys if k in dataset.arrays))
+        stats = compute_stats(dataset, policy.data_request.stats_keys, policy.data_request.pixel_sample_keys)
         policy.fit_normalizer(stats)
         in_memory = dataset.load_into_memory(IN_MEMORY_BYTES)
-        sampler = WindowSampler(dataset, spec, policy.obs_keys)
-        evaluator = Evaluator(config, task, context, seed, run_dir.path)
+        sampler = WindowSampler(dataset, config.horizons, policy.obs_keys)
+        evaluator = Evaluator(config, suite, task, context, seed, run_dir)
         final_epoch = config.train.epochs
 
         def evaluate(eval_policy, epoch: int) -> dict[str, Any]:
             videos = run_dir.videos if epoch == final_epoch else None
             return evaluator.evaluate(eval_policy, video_dir=videos).to_dict()
 
-        trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress)
+        trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress,
+                          logger=open_logger(logger, run_dir, str(run_dir.path), config.to_dict()),
+                          config_hash=config_hash)
         state = trainer.fit()
-        weights = run_dir.path / "checkpoints" / "policy.pt"
         final_state = trainer.eval_policy().state_dict()
-        write_atomic(weights, lambda tmp: torch.save(final_state, tmp))
-        record.update({
-            "status": "complete", "finished": now(), **policy_metrics(state.eval_history, suite.config.simulator),
-            "parameters": sum(p.numel() for p in policy.parameters()),
-            "timings": {"seconds_this_session": time.perf_counter() - started, "steps": state.step,
-                        "data_wait_share": trainer.data_wait_share(), "dataset_in_memory": in_memory},
-            "weights": str(weights),
-        })
+        write_atomic(run_dir.weights, lambda tmp: torch.save(final_state, tmp))
+        for key, value in policy_metrics(state.eval_history, suite.config.simulator).items():
+            setattr(record, key, value)
+        record.status, record.finished = "complete", now()
+        record.parameters = sum(p.numel() for p in policy.parameters())
+        record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory)
+        record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:
         run_dir.mark_failed(record, exc)
@@ -126,7 +194,8 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
     finally:
         if evaluator is not None:
             evaluator.close()
-    top = record["success_top_k"]
-    print(f"{task} {config.policy} seed {seed}: top-{record['top_k']} success {100 * top:.1f}% "
-          f"(untrained {100 * (record['success_untrained'] or 0):.0f}%) -> {run_dir.path}")
+    trained = sum(e.epoch > 0 for e in record.evaluations)
+    print(f"{task} {config.policy} seed {seed}: {top_k_phrase(record.top_k, trained)} success "
+          f"{100 * record.success_top_k:.1f}% "
+          f"(untrained {100 * (record.success_untrained or 0):.0f}%) -> {run_dir.path}")
     return record

@@ -19,16 +19,3 @@ def load(table: str) -> pd.DataFrame:
     if not path.exists():
         raise HarnessError(f"paper table {path} is missing; it ships with the repository under results/paper/")
     return pd.read_csv(path)
-
-
-def to_markdown(df: pd.DataFrame, float_format: str = "{:.1f}") -> str:
-    """A GitHub Markdown table (pandas' own needs the optional `tabulate`)."""
-    def cell(value) -> str:
-        if isinstance(value, float):
-            return "—" if pd.isna(value) else float_format.format(value)
-        return str(value)
-
-    lines = ["| " + " | ".join(map(str, df.columns)) + " |", "|" + "---|" * len(df.columns)]
-    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
-    return "\n".join(lines) + "\n"
-

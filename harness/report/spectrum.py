@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from harness.atomic import write_atomic, write_text_atomic
 from harness.errors import HarnessError
-from harness.results_store import write_atomic, write_text_atomic
 
 DEFAULT_BOUNDARIES = (0.0, 0.4, 0.6, 0.8, 1.0)  # the paper's stage boundaries (Appendix A)
 
@@ -45,17 +45,15 @@ def state_at_boundaries(trajectory: list[tuple[int, object]], boundaries: tuple[
 def analyze_spectrum(run: Path, out: Path | None, samples: int) -> pd.DataFrame:
     import torch
 
-    from harness.eval_cli import load_finished_run
-    from harness.sampler import WindowSampler, WindowSpec
+    from harness.data.sampler import WindowSampler
+    from harness.runs import load_finished
     from policies.common import diffusion
 
-    finished = load_finished_run(run)
-    policy, config = finished.policy, finished.config
+    finished = load_finished(run)
+    policy, config = finished.policy, finished.record.config
     if samples < 1:
         raise HarnessError(f"--samples must be at least 1, got {samples}")
-    horizons = config.horizons
-    sampler = WindowSampler(finished.dataset, WindowSpec(horizons["obs"], horizons["action"], horizons["pred"]),
-                            policy.obs_keys)
+    sampler = WindowSampler(finished.dataset, config.horizons, policy.obs_keys)
     picks = np.linspace(0, len(sampler) - 1, min(samples, len(sampler))).round().astype(int)
     windows = [sampler[int(i)] for i in picks]
     obs = {key: torch.from_numpy(np.stack([w[key] for w in windows])) for key in policy.obs_keys}
@@ -76,12 +74,11 @@ def analyze_spectrum(run: Path, out: Path | None, samples: int) -> pd.DataFrame:
         for frequency, (m, r) in enumerate(zip(magnitude, remaining, strict=True)):
             rows.append({"boundary": label, "t": t, "frequency": frequency, "magnitude": m, "distance_left": r})
     table = pd.DataFrame(rows)
-    out = out or run / "analysis"
+    out = out or finished.run_dir.analysis
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "spectrum.csv", table.to_csv(index=False, float_format="%.5g"))
-    record = finished.record
-    record = finished.record
-    figure = _plot(table, f"{config.policy} on {record['task']} ({config.budget}, seed {record['seed']}, "
+    identity = finished.record.identity
+    figure = _plot(table, f"{config.policy} on {identity.task} ({config.budget}, seed {identity.seed}, "
                           f"{len(windows)} windows)")
     write_atomic(out / "spectrum.png", lambda tmp: figure.savefig(tmp, dpi=120, format="png"))
     import matplotlib.pyplot as plt

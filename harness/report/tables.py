@@ -16,15 +16,52 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from harness import paper
+from harness.report import paper
 
 METHOD_NAMES = {"h3dp": "H3DP", "dp": "DP", "dp_depth": "DP (w/ depth)", "dp3": "DP3", "carp": "CARP",
                 "dp_dinov2": "DP-DINOv2"}
 
 
-def ours_label(name: str, budget: str, note: str = "") -> str:
-    """A row of ours: `NAME (note) [ours, budget]`; `with_paper_delta` pairs it with `NAME (paper)`."""
-    return f"{name}{' (' + note + ')' if note else ''} [ours, {budget}]"
+@dataclass(frozen=True, order=True)
+class RowKey:
+    """A table row's identity: a method as the paper names it, whose numbers (ours at a budget, with
+    a provenance note such as "random init", or the paper's). Tables are indexed by RowKeys; the
+    label is rendered only when a table is written."""
+
+    name: str
+    source: str  # ours | paper
+    budget: str = ""
+    note: str = ""
+
+    def label(self) -> str:
+        if self.source == "paper":
+            return f"{self.name} (paper)"
+        return f"{self.name}{' (' + self.note + ')' if self.note else ''} [ours, {self.budget}]"
+
+    def paper(self) -> RowKey:
+        """The paper's row this row of ours compares with."""
+        return RowKey(self.name, "paper")
+
+
+def row_label(index) -> str:
+    """Any table index entry as text (RowKeys rendered; task or setting names as they are)."""
+    return index.label() if isinstance(index, RowKey) else str(index)
+
+
+def row_source(index) -> str:
+    return index.source if isinstance(index, RowKey) else "ours"
+
+
+def ordered(keys) -> list:
+    """Ours before the paper's; within each, the paper's method order (H3DP, DP, DP w/ depth, DP3,
+    ...), then other rows (variants) by label."""
+    canonical = list(METHOD_NAMES.values())
+
+    def key(row: RowKey) -> tuple:
+        return (row.source == "paper", canonical.index(row.name) if row.name in canonical else len(canonical),
+                row.label())
+
+    return sorted(keys, key=key)
 
 
 @dataclass(frozen=True)
@@ -88,24 +125,24 @@ def comparison_table(spec: ComparisonSpec, ours: pd.DataFrame) -> tuple[pd.DataF
             note = runs.note.iloc[0] if len(runs) and runs.note.iloc[0] else ""
             means = {t: runs.success_mean.get(t, np.nan) for t in tasks}
             stds = {t: runs.success_std.get(t, np.nan) for t in tasks}
-            labels.append(ours_label(label, budget, note))
+            labels.append(RowKey(label, "ours", budget, note))
             mean_rows.append(means)
-            cell_rows.append({t: _cell(means[t], stds[t]) for t in tasks})
+            cell_rows.append({t: format_cell(means[t], stds[t]) for t in tasks})
     # Our rows average the tasks all our filled rows share, so their averages compare.
     filled = [row for row in mean_rows if any(not np.isnan(v) for v in row.values())]
     common = [t for t in tasks if filled and all(not np.isnan(row[t]) for row in filled)]
     for means, cells in zip(mean_rows, cell_rows, strict=True):
         average = _mean(means[t] for t in common) if common and not np.isnan(means[common[0]]) else np.nan
-        means["Average"], cells["Average"] = average, _cell(average)
+        means["Average"], cells["Average"] = average, format_cell(average)
     for label, _ in spec.rows:
         paper_row = reference[reference.method == label].set_index("task").success.astype(float)
         if paper_row.empty:
             continue
         means = {t: paper_row.get(t, np.nan) for t in tasks}
         average = printed_average.get(label, _mean(paper_row.values))
-        labels.append(f"{label} (paper)")
+        labels.append(RowKey(label, "paper"))
         mean_rows.append({**means, "Average": average})
-        cell_rows.append({**{t: _cell(means[t]) for t in tasks}, "Average": _cell(average)})
+        cell_rows.append({**{t: format_cell(means[t]) for t in tasks}, "Average": format_cell(average)})
     return pd.DataFrame(cell_rows, index=labels), pd.DataFrame(mean_rows, index=labels)
 
 
@@ -114,14 +151,12 @@ def with_paper_delta(cells: pd.DataFrame, means: pd.DataFrame) -> pd.DataFrame:
     (tasks or groups, not averages) both have."""
     columns = [c for c in means.columns if not str(c).startswith("Average")]
     deltas = []
-    for label in cells.index:
-        base = label.split(" [ours")[0]
-        reference = f"{base} (paper)"
-        if label.endswith("(paper)") or reference not in means.index:
+    for row in cells.index:
+        if not isinstance(row, RowKey) or row.source == "paper" or row.paper() not in means.index:
             deltas.append("—")
             continue
-        both = means.loc[[label, reference], columns].dropna(axis=1)
-        deltas.append(_signed((both.loc[label] - both.loc[reference]).mean()) if both.shape[1] else "—")
+        both = means.loc[[row, row.paper()], columns].dropna(axis=1)
+        deltas.append(_signed((both.loc[row] - both.loc[row.paper()]).mean()) if both.shape[1] else "—")
     return cells.assign(**{"Δ paper": deltas})
 
 
@@ -139,9 +174,9 @@ def expert_table(expert_csvs: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, pd
     df["Δ"] = df["ours"] - df["paper"]
     index = [f"{r.suite} {r.group}: {r.task}" for r in df.itertuples()]
     means = pd.DataFrame({"ours": df["ours"].values, "paper": df["paper"].values}, index=index)
-    cells = pd.DataFrame({"attempts": df["attempts"].astype(str).values, "ours": df["ours"].map(_cell).values,
-                          "paper": df["paper"].map(_cell).values, "Δ": df["Δ"].map(_signed).values}, index=index)
-    cells.loc["mean"] = ["", _cell(df["ours"].mean()), _cell(df["paper"].mean()), _signed(df["Δ"].mean())]
+    cells = pd.DataFrame({"attempts": df["attempts"].astype(str).values, "ours": df["ours"].map(format_cell).values,
+                          "paper": df["paper"].map(format_cell).values, "Δ": df["Δ"].map(_signed).values}, index=index)
+    cells.loc["mean"] = ["", format_cell(df["ours"].mean()), format_cell(df["paper"].mean()), _signed(df["Δ"].mean())]
     means.loc["mean"] = [df["ours"].mean(), df["paper"].mean()]
     return cells, means
 
@@ -157,16 +192,16 @@ def inference_table(bench: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     names = [METHOD_NAMES.get(p, p) for p in fps.index]
     modes = [m for m in ("sync", "async", "async+te0.01") if m in fps.columns]
     means = pd.DataFrame({f"FPS {m} [ours]": fps[m].values for m in modes}, index=names)
-    cells = means.apply(lambda column: column.map(_cell))
+    cells = means.apply(lambda column: column.map(format_cell))
     if "sync" in fps.columns and "async" in fps.columns:
         cells["async / sync"] = (fps["async"] / fps["sync"]).map(lambda v: f"{v:.2f}x").values
     cells["inference ms [ours]"] = latency["sync"].map(lambda v: f"{v:.1f}").values
     env_ms = bench.pivot_table(index="policy", values="env_step_ms", aggfunc="first")["env_step_ms"]
-    cells["env only FPS [ours]"] = (1000.0 / env_ms.reindex(fps.index)).map(_cell).values  # the upper bound
-    cells["FPS sim (paper)"] = [_cell(sim.get(n, np.nan)) for n in names]
-    cells["FPS real (paper)"] = [_cell(real.get(n, np.nan)) for n in names]
+    cells["env only FPS [ours]"] = (1000.0 / env_ms.reindex(fps.index)).map(format_cell).values  # the upper bound
+    cells["FPS sim (paper)"] = [format_cell(sim.get(n, np.nan)) for n in names]
+    cells["FPS real (paper)"] = [format_cell(real.get(n, np.nan)) for n in names]
     async_paper = real.get("H3DP (asynchronous)", np.nan)
-    cells["FPS real async (paper)"] = [_cell(async_paper) if n == "H3DP" else "—" for n in names]
+    cells["FPS real async (paper)"] = [format_cell(async_paper) if n == "H3DP" else "—" for n in names]
     return cells, means
 
 
@@ -175,7 +210,7 @@ def _mean(values) -> float:
     return float(np.mean(values)) if values else np.nan
 
 
-def _cell(mean: float, std: float = np.nan) -> str:
+def format_cell(mean: float, std: float = np.nan) -> str:
     if pd.isna(mean):
         return "—"
     return f"{mean:.1f}" if pd.isna(std) else f"{mean:.1f} ± {std:.1f}"

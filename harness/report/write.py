@@ -8,62 +8,59 @@ Writes into --out:
                                (per_task_<suite> for the per-task table)
   tables.tex, tables.md        a standalone LaTeX document inputting every table written; all Markdown
   learning_curves_<suite>.png  success vs epoch, mean ± std over seeds, per task and policy
-Success is in percent; per seed it is the top-k metric of Section 4.1.1 (see harness.metrics).
+Success is in percent; per seed it is the top-k metric of Section 4.1.1 (see harness.evaluate.metrics).
 Inputs besides the runs: `expert_success_<suite>.csv` (from `harness expert-success`) in the runs
 root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench inference`).
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from harness import paper, tables
+from harness.atomic import write_atomic, write_text_atomic
 from harness.errors import HarnessError
-from harness.metrics import across_seeds
+from harness.evaluate.metrics import across_seeds, paper_average
 from harness.provenance import REPO_ROOT
-from harness.results_store import write_atomic, write_text_atomic
-from harness.tables import METHOD_NAMES, _cell, ours_label, with_paper_delta
+from harness.report import paper, tables
+from harness.report.markdown import to_markdown
+from harness.report.tables import METHOD_NAMES, RowKey, format_cell, ordered, row_label, row_source, with_paper_delta
+from harness.runs import finished_records
 
 TABLE_NAMES = ("summary", "per_task", "expert", *tables.COMPARISONS, "inference_speed")
-PROTOCOL = ("Success rates in \\%; per training seed the {k} evaluation success rates over training "
-            "(top-k protocol, Section 4.1.1), mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the "
-            "paper's numbers; --- = no run.")
+PROTOCOL = ("Success rates in \\%; per training seed {k} of its evaluation success rates over training "
+            "(Section 4.1.1's top-k protocol), {episodes} evaluation episodes of at most {cap} steps each, "
+            "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; --- = no run.")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
-def method_label(policy: str, budget: str, note: str = "") -> str:
+def method_key(policy: str, budget: str, note: str = "") -> RowKey:
+    """Our row of a policy or ablation variant at a budget."""
     from harness.budgets import variants
 
     name = METHOD_NAMES.get(policy) or variants().get(policy, {}).get("label", policy)
-    return ours_label(name, budget, note)
+    return RowKey(name, "ours", budget, note)
 
 
-def provenance_note(record: dict) -> str:
+def provenance_note(policy_provenance: dict) -> str:
     """What a reader must see beside the method name (e.g. an encoder left at random initialisation)."""
-    return "random init" if record.get("policy_provenance", {}).get("encoder_weights") == "random" else ""
+    return "random init" if policy_provenance.get("encoder_weights") == "random" else ""
 
 
 def load_runs(runs_root: Path) -> pd.DataFrame:
     rows = []
-    for record_path in sorted(Path(runs_root).rglob("run.json")):
-        try:
-            record = json.loads(record_path.read_text())
-        except json.JSONDecodeError:
-            print(f"warning: skipping unreadable {record_path}")
-            continue
-        if record.get("status") != "complete" or record.get("success_top_k") is None:
-            continue
-        rows.append({"suite": record["suite"], "group": record["group"], "task": record["task"],
-                     "policy": record["policy"], "budget": record["budget"], "seed": record["seed"],
-                     "success": 100 * record["success_top_k"], "top_k": record["top_k"],
-                     "untrained": 100 * record["success_untrained"] if record.get("success_untrained") is not None
-                     else np.nan,
-                     "evaluations": record["evaluations"], "note": provenance_note(record),
-                     "path": str(record_path.parent)})
+    for record, path in finished_records(runs_root):
+        identity = record.identity
+        rows.append({"suite": identity.suite, "group": record.group, "task": identity.task,
+                     "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
+                     "success": 100 * record.success_top_k, "top_k": record.top_k,
+                     "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
+                     "evaluations": record.evaluations, "note": provenance_note(record.policy_provenance),
+                     "episodes": record.config.eval.episodes,
+                     "episode_cap": record.config.eval.max_episode_steps or record.suite_config["max_episode_steps"],
+                     "path": str(path)})
     return pd.DataFrame(rows)
 
 
@@ -74,7 +71,7 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
         mean, std = across_seeds(df["success"].tolist())
         std = std if len(df) > 1 else np.nan  # one seed has no spread to show
         rows.append({"suite": suite, "group": group, "task": task, "policy": policy, "budget": budget, "note": note,
-                     "method": method_label(policy, budget, note), "source": "ours", "success_mean": mean,
+                     "method": method_key(policy, budget, note), "source": "ours", "success_mean": mean,
                      "success_std": std, "n_seeds": len(df), "untrained_mean": df["untrained"].mean()})
     return pd.DataFrame(rows)
 
@@ -86,16 +83,23 @@ def paper_rows(suites: list[str]) -> pd.DataFrame:
     return pd.DataFrame({
         "suite": table.benchmark.map(benchmarks), "group": table.group.str.lower(), "task": table.task,
         "policy": table.method.map(lambda m: POLICY_OF_METHOD.get(m, m)), "budget": "paper",
-        "method": table.method + " (paper)", "source": "paper", "success_mean": table.success_rate.astype(float),
+        "method": table.method.map(lambda m: RowKey(m, "paper")), "source": "paper",
+        "success_mean": table.success_rate.astype(float),
         "success_std": np.nan, "n_seeds": 3, "untrained_mean": np.nan})
 
 
 def _styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label: str) -> str:
     """booktabs LaTeX; the best mean of each column is bold, separately among ours and the paper's."""
+    sources = [row_source(row) for row in cells.index]
+    means = means.reindex(index=cells.index, columns=cells.columns)
+    labels = [row_label(row) for row in cells.index]
+    cells = cells.set_axis(labels, axis=0).rename_axis(index=None)
+    means = means.set_axis(labels, axis=0).rename_axis(index=None)
+
     def bold_best(_: pd.DataFrame) -> pd.DataFrame:
         css = pd.DataFrame("", index=cells.index, columns=cells.columns)
         for source in ("ours", "paper"):
-            block = means[[source in idx for idx in means.index.map(_source_of)]]
+            block = means[[s == source for s in sources]]
             for column in block.columns:
                 if block[column].notna().any():
                     best = block[column].max()
@@ -103,8 +107,6 @@ def _styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label:
                         css.loc[idx, column] = "font-weight: bold;"
         return css
 
-    cells = cells.rename_axis(index=None)
-    means = means.reindex(index=cells.index, columns=cells.columns).rename_axis(index=None)
     styler = cells.style.apply(bold_best, axis=None).format(escape="latex")
     styler = styler.format_index(escape="latex", axis=0).format_index(escape="latex", axis=1)
     latex = styler.to_latex(hrules=True, convert_css=True, caption=caption, label=label, position="ht",
@@ -115,20 +117,9 @@ def _styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label:
     return latex.replace("±", r"$\pm$").replace("—", "---").replace("Δ", r"$\Delta$")
 
 
-def _source_of(label: str) -> str:
-    return "paper" if label.endswith("(paper)") else "ours"
-
-
-def _order(methods: list[str]) -> list[str]:
-    """Ours before the paper's; within each, the paper's method order (H3DP, DP, DP w/ depth, DP3),
-    then variants alphabetically."""
-    canonical = list(METHOD_NAMES.values())
-
-    def key(method: str) -> tuple:
-        name = method.split(" [ours")[0].removesuffix(" (paper)")
-        return (_source_of(method) == "paper", canonical.index(name) if name in canonical else len(canonical), method)
-
-    return sorted(methods, key=key)
+def labelled(table: pd.DataFrame) -> pd.DataFrame:
+    """The table with its rows' labels as a `method` column (Markdown, CSV, console)."""
+    return table.set_axis([row_label(row) for row in table.index], axis=0).rename_axis("method").reset_index()
 
 
 def per_task_table(long: pd.DataFrame, suite: str) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -137,9 +128,9 @@ def per_task_table(long: pd.DataFrame, suite: str) -> tuple[pd.DataFrame, pd.Dat
     subset = long[(long.suite == suite) & long.task.isin(tasks)]
     means = subset.pivot_table(index="method", columns="task", values="success_mean", aggfunc="first")
     stds = subset.pivot_table(index="method", columns="task", values="success_std", aggfunc="first", dropna=False)
-    means = means.reindex(index=_order(list(means.index)), columns=tasks)
+    means = means.reindex(index=ordered(means.index), columns=tasks)
     stds = stds.reindex(index=means.index, columns=tasks)
-    cells = pd.DataFrame({t: [_cell(m, s) for m, s in zip(means[t], stds[t], strict=True)] for t in tasks},
+    cells = pd.DataFrame({t: [format_cell(m, s) for m, s in zip(means[t], stds[t], strict=True)] for t in tasks},
                          index=means.index)
     return cells, means
 
@@ -161,23 +152,27 @@ def summary_table(long: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     common = set.intersection(*(set(zip(g.suite, g.task, strict=True)) for _, g in ours.groupby("method")))
     shared = subset[[(s, t) in common for s, t in zip(subset.suite, subset.task, strict=True)]]
     complete = shared.groupby("method").task.nunique() == len(common)
-    per_method = shared[shared.method.map(complete).fillna(False).astype(bool)].groupby("method").success_mean
-    average, spread = per_method.mean(), per_method.std(ddof=0)
-    means = means.reindex(_order(list(means.index)))
-    cells = means.apply(lambda col: col.map(lambda v: _cell(v, np.nan)))
+    shared = shared[shared.method.map(complete).fillna(False).astype(bool)]
+    # Table 1's aggregation: the mean of the group means ± their sample std across groups.
+    group_means = shared.groupby(["method", "column"]).success_mean.mean()
+    averages = {method: paper_average(means.values) for method, means in group_means.groupby(level="method")}
+    average = pd.Series({m: a for m, (a, _) in averages.items()}, dtype=float)
+    spread = pd.Series({m: s for m, (_, s) in averages.items()}, dtype=float)
+    means = means.reindex(ordered(means.index))
+    cells = means.apply(lambda col: col.map(lambda v: format_cell(v, np.nan)))
     n = len(common)
-    cells[f"Average ({n})"] = [_cell(average.get(m, np.nan), spread.get(m, np.nan)) for m in means.index]
+    cells[f"Average ({n})"] = [format_cell(average.get(m, np.nan), spread.get(m, np.nan)) for m in means.index]
     means[f"Average ({n})"] = average.reindex(means.index)
     # The paper's Table 1 as printed (all its tasks), beside our columns.
     table1 = paper.load("summary_table")
-    table1.index = table1.pop("method") + " (paper)"
+    table1.index = [RowKey(m, "paper") for m in table1.pop("method")]
     spread1 = table1.pop("Average std")
     average_column = next(c for c in table1.columns if c.startswith("Average"))
     table1 = table1.rename(columns={average_column: f"Table 1 {average_column}"})
-    means = means.join(table1, how="outer").reindex(_order(sorted(set(means.index) | set(table1.index))))
-    extra = means[table1.columns].apply(lambda col: col.map(_cell))
-    extra[f"Table 1 {average_column}"] = [_cell(means.loc[m, f"Table 1 {average_column}"], spread1.get(m, np.nan))
-                                         for m in means.index]
+    means = means.join(table1, how="outer").reindex(ordered(set(means.index) | set(table1.index)))
+    extra = means[table1.columns].apply(lambda col: col.map(format_cell))
+    printed = f"Table 1 {average_column}"
+    extra[printed] = [format_cell(means.loc[m, printed], spread1.get(m, np.nan)) for m in means.index]
     cells = cells.reindex(means.index).fillna("—").join(extra)
     return cells, means
 
@@ -193,14 +188,15 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     cols = min(4, len(tasks))
     rows = int(np.ceil(len(tasks) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(max(7.0, 4.5 * cols), 3.4 * rows), squeeze=False)
-    methods = _order([method_label(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True))])
+    methods = [key.label() for key in
+               ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))]
     colors = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
     for ax, task in zip(axes.flat, tasks, strict=False):
         for (policy, budget, note), group in df[df.task == task].groupby(["policy", "budget", "note"]):
-            curves = pd.DataFrame([{e["epoch"]: 100 * e["success_rate"] for e in evals}
+            curves = pd.DataFrame([{e.epoch: 100 * e.success_rate for e in evals}
                                    for evals in group.evaluations]).sort_index(axis=1)
             mean, std = curves.mean(), curves.std(ddof=0).fillna(0)
-            label = method_label(policy, budget, note)
+            label = method_key(policy, budget, note).label()
             ax.plot(mean.index, mean.values, marker="o", ms=3, label=label, color=colors[label])
             ax.fill_between(mean.index, mean - std, mean + std, color=colors[label], alpha=0.2)
         ax.set_title(task)
@@ -222,9 +218,22 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     return path
 
 
+def _values(runs: pd.DataFrame, column: str) -> str:
+    return " / ".join(str(v) for v in sorted(set(runs[column]))) if not runs.empty else "—"
+
+
 def _top_k_phrase(runs: pd.DataFrame) -> str:
-    ks = sorted(set(runs.top_k)) if not runs.empty else [5]
-    return " / ".join(f"mean of the {k} highest" if k > 1 else "highest" for k in ks)
+    """What the per-seed number is, for every (k, evaluation count) among the runs: a run with k or
+    fewer evaluations is captioned as the mean of its evaluations, never as a top-k."""
+    if runs.empty:
+        return "mean of the 5 highest"
+    def phrase(k: int, n: int) -> str:
+        if n <= k:
+            return f"the mean of all {n} (k={k} needs more)"
+        return f"the mean of the {k} highest" if k > 1 else "the highest"
+
+    counts = runs.evaluations.map(lambda evals: sum(e.epoch > 0 for e in evals))
+    return " / ".join(sorted({phrase(k, n) for k, n in zip(runs.top_k, counts, strict=True)}))
 
 
 def _expert_csvs(runs_root: Path) -> dict[str, pd.DataFrame]:
@@ -249,7 +258,7 @@ class _Writer:
     def table(self, name: str, cells: pd.DataFrame, means: pd.DataFrame, caption: str, paper_delta: bool = True):
         if self.compare_paper and paper_delta:
             cells = with_paper_delta(cells, means)
-        markdown = paper.to_markdown(cells.rename_axis("method").reset_index())
+        markdown = to_markdown(labelled(cells))
         write_text_atomic(self.out / f"{name}.tex", _styled_latex(cells, means, caption, f"tab:{name}"))
         write_text_atomic(self.out / f"{name}.md", markdown)
         self.written.append((name, caption, markdown))
@@ -280,18 +289,21 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     ours = aggregate(runs) if not runs.empty else pd.DataFrame()
     long = pd.concat([ours, paper_rows(suites)], ignore_index=True)
     seeds = ", ".join(str(n) for n in sorted(set(ours.n_seeds))) if not ours.empty else "0"
-    protocol = PROTOCOL.format(k=_top_k_phrase(runs), seeds=seeds)
+    protocol = PROTOCOL.format(k=_top_k_phrase(runs), seeds=seeds, episodes=_values(runs, "episodes"),
+                               cap=_values(runs, "episode_cap"))
     written = []
     if needs_runs:
-        write_text_atomic(out / "results_long.csv", long.to_csv(index=False, float_format="%.2f"))
+        csv = long.assign(method=long.method.map(row_label)).to_csv(index=False, float_format="%.2f")
+        write_text_atomic(out / "results_long.csv", csv)
         written.append(out / "results_long.csv")
     if "summary" in names:
         cells, means = summary_table(long)
         writer.table("summary", cells, means, "Success per task group: our columns are means over the group's "
-                     "tasks that have runs; Average $\\pm$ std is over the tasks all our methods were run on "
-                     "(--- for a row without all of them); the capitalised columns are the paper's Table 1 as "
-                     "printed (all its tasks). " + protocol)
-        print(paper.to_markdown(cells.reset_index()))
+                     "tasks that have runs; Average $\\pm$ std is Table 1's aggregation, the mean of the group "
+                     "means $\\pm$ their sample std (ddof 1) across groups, over the tasks all our methods were "
+                     "run on (--- for a row without all of them; no std with one group); the capitalised columns "
+                     "are the paper's Table 1 as printed (all its tasks). " + protocol)
+        print(to_markdown(labelled(cells)))
     if "per_task" in names:
         for suite in suites:
             cells, means = per_task_table(long, suite)

@@ -11,7 +11,6 @@ Observations are plain dicts of numpy arrays, the same for every simulator:
 from __future__ import annotations
 
 import abc
-import dataclasses
 from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
@@ -20,6 +19,7 @@ import numpy as np
 import yaml
 
 from harness.errors import HarnessError
+from harness.schema import check_keys
 
 
 @dataclass(frozen=True)
@@ -52,15 +52,20 @@ class SuiteConfig:
     simulator: str
     expert: str
     camera: str
-    image_size: tuple[int, int]  # (height, width)
-    max_episode_steps: int
+    max_episode_steps: int  # the evaluation protocol's episode cap
     shadows: bool
     max_valid_depth_m: float
     depth_range_m: tuple[float, float]
     groups: dict[str, list[str]]
     paper_groups: list[str]
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
-    point_cloud: dict[str, Any] | None = None  # n_points and crop boxes per variant (harness.pointcloud)
+    point_cloud: dict[str, Any] | None = None  # n_points and crop boxes per variant (harness.suites.pointcloud)
+
+    def depth_range_for(self, camera: str | None) -> tuple[float, float]:
+        """The layering depth range of a camera: its own `depth_range_m` (a camera placed
+        elsewhere sees the workspace at other depths), else the suite's."""
+        spec = self.cameras.get(camera or self.camera, {})
+        return tuple(float(x) for x in spec.get("depth_range_m", self.depth_range_m))
 
     @staticmethod
     def _read_yaml(text: str, source: str) -> dict[str, Any]:
@@ -84,19 +89,13 @@ class SuiteConfig:
 
     @classmethod
     def from_yaml_text(cls, text: str, source: str) -> SuiteConfig:
-        raw = cls._read_yaml(text, source)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(raw) - known)
-        if unknown:
-            raise HarnessError(f"{source}: unknown key(s) {', '.join(unknown)}")
-        missing = sorted(f.name for f in dataclasses.fields(cls)
-                         if f.name not in raw and f.default is dataclasses.MISSING
-                         and f.default_factory is dataclasses.MISSING)
-        if missing:
-            raise HarnessError(f"{source}: missing key(s) {', '.join(missing)}")
-        raw["image_size"] = tuple(int(x) for x in raw["image_size"])
-        raw["depth_range_m"] = tuple(float(x) for x in raw["depth_range_m"])
-        config = cls(**raw)
+        return cls.from_mapping(cls._read_yaml(text, source), source)
+
+    @classmethod
+    def from_mapping(cls, raw: dict[str, Any], source: str) -> SuiteConfig:
+        """A config from its YAML (or its JSON form in a run record)."""
+        check_keys(cls, raw, source)
+        config = cls(**{**raw, "depth_range_m": tuple(float(x) for x in raw["depth_range_m"])})
         for group in config.paper_groups:
             if group not in config.groups:
                 raise HarnessError(f"{source}: paper group {group!r} is not among the groups")

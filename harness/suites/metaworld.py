@@ -14,11 +14,11 @@ from typing import Any
 import numpy as np
 
 from harness import gl
+from harness.budgets import native_image_size
 from harness.errors import HarnessError
-from harness.pointcloud import PointCloudSpec, point_clouds
-from harness.registry import register_suite
 from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
 from harness.suites.mujoco_camera import MujocoRGBDCamera
+from harness.suites.pointcloud import PointCloudSpec, point_clouds
 
 # The first 4 entries of Meta-World's observation: end-effector xyz and gripper opening.
 PROPRIO_DIM = 4
@@ -64,10 +64,16 @@ class MetaWorldEnv(SuiteEnv):
         if render:
             if camera not in config.cameras:
                 raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
-            self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            spec = config.cameras[camera]
+            # A camera entry may name the XML camera it moves (`model_camera`) and its new position
+            # (`pos`), e.g. 3D Diffusion Policy's placement of corner2.
+            model_camera = spec.get("model_camera", camera)
+            self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, model_camera)
             if self._camera_id < 0:
-                raise HarnessError(f"camera {camera!r} is not in the {task} model")
-            self._rotate_180 = bool(config.cameras[camera].get("rotate_180", False))
+                raise HarnessError(f"camera {model_camera!r} is not in the {task} model")
+            if "pos" in spec:
+                model.cam_pos[self._camera_id] = np.asarray(spec["pos"], dtype=np.float64)
+            self._rotate_180 = bool(spec.get("rotate_180", False))
             self._height, self._width = image_size
             self._max_depth = config.max_valid_depth_m
             self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
@@ -149,7 +155,6 @@ class MetaWorldEnv(SuiteEnv):
         self._env.close()
 
 
-@register_suite("metaworld")
 class MetaWorldSuite(Suite):
     """Meta-World v3 (MuJoCo): 21 paper tasks in Medium/Hard/Hard++ plus easy tasks; RGB-D."""
 
@@ -159,14 +164,13 @@ class MetaWorldSuite(Suite):
                  camera: str | None = None) -> MetaWorldEnv:
         self.check_task(task)
         return MetaWorldEnv(task, self.config, render=render,
-                            image_size=tuple(image_size or self.config.image_size),
+                            image_size=tuple(image_size or native_image_size(self.name)),
                             camera=camera or self.config.camera)
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("metaworld", "mujoco", "gymnasium")}
 
 
-@register_suite("smoke")
 class SmokeSuite(MetaWorldSuite):
     """Meta-World's easiest task, for end-to-end checks in minutes."""
 

@@ -1,5 +1,6 @@
-"""The one trainer every policy uses: AdamW, warm-up + cosine / one-cycle LR, EMA, gradient
-clipping, evaluation every E epochs, an atomic `latest` checkpoint, resume, tqdm and JSONL logs.
+"""The one trainer every policy uses: AdamW, warm-up + cosine / one-cycle LR, EMA, optional gradient
+clipping, evaluation every E epochs, an atomic `latest` checkpoint, resume, tqdm and JSONL logs, on
+any device and in fp32, bf16 or fp16 autocast (harness.devices).
 
 Policies trained in phases (`Policy.training_phases`, e.g. CARP's tokenizer then transformer)
 get one optimiser and LR schedule per phase over that phase's parameters, from the budget's
@@ -25,10 +26,12 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
+from harness.atomic import write_atomic, write_jsonl_atomic
 from harness.budgets import TrainConfig
+from harness.data.sampler import WindowSampler
+from harness.devices import autocast, grad_scaler
 from harness.errors import HarnessError
-from harness.results_store import write_atomic, write_jsonl_atomic
-from harness.sampler import WindowSampler
+from harness.train.loggers import NoLogger
 
 
 class WindowDataset(Dataset):
@@ -101,8 +104,10 @@ EvaluateFn = Callable[[torch.nn.Module, int], dict[str, Any]]
 class Trainer:
     def __init__(self, policy, sampler: WindowSampler, config: TrainConfig, run_dir, seed: int,
                  evaluate: EvaluateFn | None = None, progress: bool = True,
-                 on_epoch_end: Callable[[int], None] | None = None):
-        self.policy = policy
+                 on_epoch_end: Callable[[int], None] | None = None, logger=None, config_hash: str = "",
+                 device: torch.device | str = "cpu"):
+        self.device = torch.device(device)
+        self.policy = policy.to(self.device)
         self.config = config
         self.run_dir = run_dir
         self.seed = seed
@@ -112,10 +117,11 @@ class Trainer:
         seed_everything(seed)
         self.loader = DataLoader(WindowDataset(sampler), batch_size=config.batch_size, shuffle=True, drop_last=False,
                                  num_workers=config.num_workers, generator=torch.Generator().manual_seed(seed),
-                                 persistent_workers=config.num_workers > 0)
+                                 persistent_workers=config.num_workers > 0, pin_memory=self.device.type == "cuda")
         self.steps_per_epoch = len(self.loader)
         self.total_steps = max(1, config.epochs * self.steps_per_epoch)
         self.phases = plan_phases(policy, config)
+        self._evaluation_epochs = set(config.evaluation_epochs())
         self._start_phase(0)
         self.ema_policy = copy.deepcopy(policy).requires_grad_(False) if config.ema else None
         self.ema = None
@@ -124,10 +130,13 @@ class Trainer:
 
             self.ema = EMAModel(policy.parameters(), decay=config.ema_max_decay, use_ema_warmup=True,
                                 power=config.ema_power)
+        self.scaler = grad_scaler(self.device, config.precision)
         self.state = TrainState(train_history=[], eval_history=[])
         self.data_wait_seconds = 0.0
         self.step_seconds = 0.0
-        self._tensorboard = self._open_tensorboard()
+        self.logger = logger or NoLogger()
+        # The run's config hash, carried by every checkpoint: resuming under another config is refused.
+        self.config_hash = config_hash
 
     def _start_phase(self, index: int) -> None:
         """A fresh optimiser and LR schedule over the phase's parameters."""
@@ -140,13 +149,6 @@ class Trainer:
 
     def _phase_of(self, epoch: int) -> int:
         return next(i for i, p in enumerate(self.phases) if p.first_epoch <= epoch <= p.last_epoch)
-
-    def _open_tensorboard(self):
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-        except ImportError:
-            return None
-        return SummaryWriter(str(self.run_dir.path / "tensorboard"))
 
     def eval_policy(self) -> torch.nn.Module:
         """The weights evaluated and shipped: the EMA average when EMA is on."""
@@ -163,11 +165,14 @@ class Trainer:
     def save(self) -> None:
         payload = {
             "epoch": self.state.epoch, "step": self.state.step, "phase": self.phase_index,
+            "config_hash": self.config_hash, "precision": self.config.precision,
+            "scaler": self.scaler.state_dict(),
             "policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(), "ema": self.ema.state_dict() if self.ema else None,
             "train_history": self.state.train_history, "eval_history": self.state.eval_history,
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                    "loader": self.loader.generator.get_state()},
+                    "loader": self.loader.generator.get_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
         }
         write_atomic(self.run_dir.checkpoint, lambda tmp: torch.save(payload, tmp))
         write_jsonl_atomic(self.run_dir.eval_log, self.state.eval_history)
@@ -179,15 +184,28 @@ class Trainer:
             return False
         try:
             payload = torch.load(path, map_location="cpu", weights_only=False)
-            self.policy.load_state_dict(payload["policy"])
         except Exception as exc:
             raise HarnessError(f"checkpoint {path} is unreadable ({exc.__class__.__name__}); "
-                               "remove it to start the run again") from exc
+                               "re-run with --restart to start the run again") from exc
+        written_by = payload.get("config_hash", "") if isinstance(payload, dict) else ""
+        if written_by != self.config_hash:
+            raise HarnessError(f"checkpoint {path} was written under config {written_by or '(none)'}, this run's is "
+                               f"{self.config_hash or '(none)'}; re-run with --restart to start it afresh")
+        try:
+            self.policy.load_state_dict(payload["policy"])
+        except Exception as exc:
+            raise HarnessError(f"checkpoint {path} does not fit this policy ({exc.__class__.__name__}); "
+                               "re-run with --restart to start the run again") from exc
         self._start_phase(payload.get("phase", 0))  # the optimiser state below is that phase's
         self.optimizer.load_state_dict(payload["optimizer"])
         self.scheduler.load_state_dict(payload["scheduler"])
         if self.ema is not None and payload["ema"] is not None:
             self.ema.load_state_dict(payload["ema"])
+            self.ema.to(self.device)  # a checkpoint from another device resumes here
+        if payload.get("scaler"):
+            self.scaler.load_state_dict(payload["scaler"])
+        if self.device.type == "cuda" and payload["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state_all(payload["rng"]["cuda"])
         torch.set_rng_state(payload["rng"]["torch"])
         np.random.set_state(payload["rng"]["numpy"])
         random.setstate(payload["rng"]["python"])
@@ -205,11 +223,18 @@ class Trainer:
             started = time.perf_counter()
             self.data_wait_seconds += started - waited
             self.policy.set_training_progress(self.state.step / self.total_steps)
-            loss, metrics = self.policy.compute_loss(batch)
+            batch = {key: value.to(self.device, non_blocking=True) for key, value in batch.items()}
+            with autocast(self.device, self.config.precision):
+                loss, metrics = self.policy.compute_loss(batch)
+            loss = loss.float()  # the loss and everything after the forward pass stay fp32
             self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.config.grad_clip)
-            self.optimizer.step()
+            self.scaler.scale(loss).backward()
+            self.scaler.unscale_(self.optimizer)
+            # None: no clipping (Diffusion Policy's and DP3's loops do not clip); the norm is logged either way.
+            max_norm = self.config.grad_clip if self.config.grad_clip is not None else float("inf")
+            grad_norm = torch.nn.utils.clip_grad_norm_(self.policy.parameters(), max_norm)
+            self.scaler.step(self.optimizer)
+            self.scaler.update()
             self.scheduler.step()
             if self.ema is not None:
                 self.ema.step(self.policy.parameters())
@@ -224,17 +249,14 @@ class Trainer:
         return {key: value / max(1, self.steps_per_epoch) for key, value in sums.items()}
 
     def _is_eval_epoch(self, epoch: int) -> bool:
-        if epoch < self.phases[-1].first_epoch:  # earlier phases cannot act yet (e.g. a bare tokenizer)
-            return False
-        return epoch % self.config.eval_every_epochs == 0 or epoch == self.config.epochs
+        return epoch in self._evaluation_epochs
 
     def _evaluate(self, epoch: int, bar, note: str = "") -> None:
         result = self.evaluate(self.eval_policy(), epoch)
         self.state.eval_history.append({"epoch": epoch, "step": self.state.step, **result})
         bar.write(f"epoch {epoch}: success {100 * result['success_rate']:.0f}% "
                   f"({len(result['episodes'])} episodes){note}")
-        if self._tensorboard is not None:
-            self._tensorboard.add_scalar("eval/success_rate", result["success_rate"], self.state.step)
+        self.logger.log({"eval/success_rate": result["success_rate"]}, self.state.step)
         self.save()  # an evaluation is never lost once done
 
     def fit(self) -> TrainState:
@@ -256,9 +278,7 @@ class Trainer:
                        "lr": self.scheduler.get_last_lr()[0],
                        "seconds": time.perf_counter() - started, **metrics}
                 self.state.train_history.append(row)
-                if self._tensorboard is not None:
-                    for key, value in row.items():
-                        self._tensorboard.add_scalar(f"train/{key}", value, self.state.step)
+                self.logger.log({f"train/{key}": value for key, value in row.items()}, self.state.step)
                 self.state.epoch = epoch
                 if self.evaluate is not None and self._is_eval_epoch(epoch) and epoch not in done_epochs:
                     self._evaluate(epoch, bar, f", loss {metrics['loss']:.4f}")
@@ -266,8 +286,7 @@ class Trainer:
                     self.save()
                 if self.on_epoch_end is not None:
                     self.on_epoch_end(epoch)
-        if self._tensorboard is not None:
-            self._tensorboard.close()
+        self.logger.close()
         return self.state
 
     def data_wait_share(self) -> float:

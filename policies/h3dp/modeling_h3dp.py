@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from policies.base import Policy, PolicyContext
+from policies.base import DataRequest, Policy, PolicyContext
 from policies.common import diffusion
 from policies.common.multiscale_vq import MultiScaleQuantizer
 from policies.common.normalizer import Normalizer
@@ -44,7 +44,6 @@ class H3DPPolicy(Policy):
     """H3DP: depth-aware layering, multi-scale representation, hierarchical action generation."""
 
     config_class = H3DPConfig
-    normalized_keys = ("action", "proprio", "depth")
     ema_excluded = ("quantizer.codebooks",)
 
     def __init__(self, config: H3DPConfig, context: PolicyContext):
@@ -70,6 +69,11 @@ class H3DPPolicy(Policy):
     @property
     def obs_keys(self) -> tuple[str, ...]:
         return ("rgb", "depth", "proprio")
+
+    @property
+    def data_request(self) -> DataRequest:
+        # The GMM layering fits its bands to the depth pixels of the demos.
+        return DataRequest(pixel_sample_keys=("depth",) if self.config.layering == "gmm" else ())
 
     def visual_parameters(self) -> int:
         """Parameters of the visual encoder (encoders, codebooks, refiners), the paper's < 0.7M."""

@@ -15,15 +15,15 @@ defaults:
     weight_decay: 1.0e-6
     lr_schedule: cosine
     warmup_steps: 100
-    grad_clip: 1.0
+    grad_clip: null  # as Diffusion Policy's and DP3's training loops (no clipping)
     ema: true
     eval_untrained: true
-    eval_every_epochs: 10
+    eval_every_epochs: 5  # 10 evaluations = 2k: the top-5 is a top-5, not the mean of the curve
     checkpoint_every_epochs: 5
   eval:
     episodes: 20
     workers: 2
-    max_episode_steps: 200  # experts finish the easy tasks in 50-130 steps
+    max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
   diffusion:
     train_timesteps: 50
@@ -39,8 +39,9 @@ defaults:
     dp3: {point_widths: [64, 128, 256], feature_dim: 64, down_dims: [64, 128]}
     # DINOv2 ViT-S/14 at 84 px (6 x 6 patches); pretrained weights from a local file (see docs/design-choices.md).
     dp_dinov2: {feature_dim: 64, down_dims: [64, 128], input_size: 84}
-    # CARP: scales 1..4 over the T_p=4 chunk; a 4-block transformer about the U-Net's size.
-    carp: {encoder: light, feature_dim: 64, latent_dim: 32, codebook_size: 256, tokenizer_width: 128, embed_dim: 128,
+    # CARP: scales 1..4 over the T_p=4 chunk; its per-dimension tokenizers at CARP's own (small) size
+    # (z_channels 8, vocab 512); a 4-block transformer about the U-Net's size.
+    carp: {encoder: light, feature_dim: 64, latent_dim: 8, codebook_size: 512, tokenizer_width: 8, embed_dim: 128,
            depth: 4, heads: 4}
   # CARP trains its tokenizer, then its transformer (one trainer, two phases; evaluations in the second).
   policy_train:

@@ -17,7 +17,7 @@ defaults:
     weight_decay: 1.0e-6
     lr_schedule: cosine
     warmup_steps: 500  # not in the paper: Diffusion Policy's default
-    grad_clip: 1.0  # not in the paper
+    grad_clip: null  # not in the paper; Diffusion Policy's and DP3's training loops do not clip
     ema: true  # not in the paper: Diffusion Policy's EMA (power 0.75, max decay 0.9999)
     eval_every_epochs: 200  # Section 4.1.1
     checkpoint_every_epochs: 50
@@ -32,20 +32,25 @@ defaults:
     sampler: ddim
     prediction_type: epsilon
   policies:
-    dp: {encoder: resnet18, feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
-    dp_depth: {encoder: resnet18, feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
+    # U-Nets, not in the paper: Diffusion Policy's code (train_diffusion_unet_hybrid_workspace.yaml) and
+    # DP3's (dp3.yaml) both use down_dims [512, 1024, 2048], kernel 5, step embedding 128; H3DP, built
+    # on them, gets the same U-Net.
+    dp: {encoder: resnet18, feature_dim: 64, down_dims: [512, 1024, 2048], kernel_size: 5, step_embed_dim: 128}
+    dp_depth: {encoder: resnet18, feature_dim: 64, down_dims: [512, 1024, 2048], kernel_size: 5, step_embed_dim: 128}
     # H3DP: K = 4 scales and stage boundaries {0, .4, .6, .8, 1} on every benchmark (Appendix A);
     # N = 3 except Adroit and Meta-World Hard/Hard++ (N = 4, Appendix A text). Same U-Net as DP.
     h3dp: {n_layers: 3, scales: [[1, 1], [3, 3], [5, 5], [7, 7]], stage_boundaries: [0.0, 0.4, 0.6, 0.8, 1.0],
            channels: 32, encoder_widths: [16, 32, 64], codebook_size: 512, cond_dim: 256,
-           down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
-    dp3: {point_widths: [64, 128, 256], feature_dim: 64, down_dims: [256, 512, 1024], kernel_size: 5,
+           down_dims: [512, 1024, 2048], kernel_size: 5, step_embed_dim: 128}
+    dp3: {point_widths: [64, 128, 256], feature_dim: 64, down_dims: [512, 1024, 2048], kernel_size: 5,
           step_embed_dim: 128}
     # DINOv2 ViT-S/14 at 224 px (16 x 16 patches, DINOv2's usual size), DP's U-Net.
-    dp_dinov2: {feature_dim: 64, input_size: 224, down_dims: [256, 512, 1024], kernel_size: 5, step_embed_dim: 128}
-    # CARP (Gong et al. 2024): not in the H3DP paper; DP's ResNet-18 and a 8-block, 256-wide transformer.
-    carp: {encoder: resnet18, feature_dim: 64, latent_dim: 64, codebook_size: 512, tokenizer_width: 256,
-           embed_dim: 256, depth: 8, heads: 8}
+    dp_dinov2: {feature_dim: 64, input_size: 224, down_dims: [512, 1024, 2048], kernel_size: 5, step_embed_dim: 128}
+    # CARP (Gong et al. 2024): not in the H3DP paper; DP's ResNet-18; CARP's code for the rest: one
+    # tokenizer per action dimension with z_channels 8 and vocab_size 512 (svqvae, train_vae.sh), and
+    # the image-task transformer of train_ar.sh (tdepth 16, tembed 160, 8 heads).
+    carp: {encoder: resnet18, feature_dim: 64, latent_dim: 8, codebook_size: 512, tokenizer_width: 8,
+           embed_dim: 160, depth: 16, heads: 8}
   # not in the paper: CARP's tokenizer gets a tenth of the policy's epochs.
   policy_train:
     carp: {phases: [{name: tokenizer, epochs: 300}, {name: policy, epochs: 3000}]}

@@ -7,17 +7,17 @@ defaults:
   image_size: [48, 48]
   horizons: {obs: 2, action: 2, pred: 4}
   train:
-    epochs: 4
+    epochs: 10  # 10 evaluations: every budget evaluates at least 2k times (k = 5 on Meta-World)
     batch_size: 32
     lr: 3.0e-4
     betas: [0.95, 0.999]
     weight_decay: 1.0e-6
     lr_schedule: cosine
     warmup_steps: 5
-    grad_clip: 1.0
+    grad_clip: null  # as Diffusion Policy's and DP3's training loops (no clipping)
     ema: true
     eval_untrained: true
-    eval_every_epochs: 2
+    eval_every_epochs: 1
     checkpoint_every_epochs: 1
   eval:
     episodes: 2
@@ -39,7 +39,7 @@ defaults:
     carp: {feature_dim: 32, latent_dim: 16, codebook_size: 32, tokenizer_width: 32, embed_dim: 32, depth: 1, heads: 2}
   # CARP trains its tokenizer, then its transformer (one trainer, two phases).
   policy_train:
-    carp: {phases: [{name: tokenizer, epochs: 2}, {name: policy, epochs: 4}]}
+    carp: {phases: [{name: tokenizer, epochs: 2}, {name: policy, epochs: 10}]}
   policy_diffusion:
     dp3: {prediction_type: sample}
 suites: {}

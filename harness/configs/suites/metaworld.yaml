@@ -4,19 +4,22 @@ name: metaworld
 simulator: metaworld
 expert: metaworld-scripted
 camera: corner2
-# (height, width). Paper: 128x128 for Meta-World (Appendix A, "Hyperparameters used for MetaWorld").
-image_size: [128, 128]
-# Meta-World's own max_path_length.
-max_episode_steps: 500
+# Image size is the budget's (`image_size`; the `paper` budget gives Appendix A's 128x128).
+# Evaluation episode cap of the protocol the paper follows: 3D Diffusion Policy's Meta-World runner
+# stops every episode after 200 steps (Meta-World's own max_path_length, 500, would inflate every
+# method). A budget may lower it (`eval.max_episode_steps`), never silently raise it.
+max_episode_steps: 200
 # Shadows cost ~8x in software rendering (5-7 vs ~45 frames/s); depth carries the geometry anyway.
 shadows: false
 # Pixels farther than this (the far plane behind open sky) read as 0 = "no return", as on a real sensor.
 max_valid_depth_m: 10.0
-# Fixed workspace depth range for depth-aware layering (docs/design-choices.md, "d_min/d_max"):
-# from corner2 the gripper lies at 1.7-1.8 m and task objects/goals at 1.5-2.0 m; with [1.4, 2.6]
-# and N=3 the layers are <1.52 m (robot base), 1.52-1.76 (arm), 1.76-2.12 (workspace) and the far
-# layer (floor, walls, no return), which Algorithm 1 does not encode.
-depth_range_m: [1.4, 2.6]
+# Fixed depth range [d_min, d_max] of depth-aware layering (Eq. 1) and of the depth channel
+# (docs/design-choices.md, "d_min/d_max"). Algorithm 1 drops the far band N, which starts at
+# d_min + N/(N+2) (d_max - d_min): nearest, 2.6 m, for N = 1. From corner2 the table, walls and
+# robot lie at 1.1-2.58 m and task objects and goal markers at 1.14-2.48 m (24 tasks, expert
+# rollouts), so for every N the dropped band holds only floor and no-return pixels, and N = 1 is
+# "w/o depth layering" (one band: the scene). N = 3 bands: <1.76 m, 1.76-2.48, 2.48-3.56, dropped.
+depth_range_m: [1.4, 5.0]
 # Point clouds (DP3): back-projected from depth in the world frame, cropped, farthest-point sampled.
 # `ideal` is DP3's protocol: keep robot and task objects, drop the table surface (z = 0) and all
 # background; `no_ideal` keeps the table surface and drops only the floor (z = -0.91) and walls.
@@ -28,6 +31,9 @@ point_cloud:
 cameras:
   # corner2 is mounted upside down in Meta-World's XML; rotate 180 degrees so frames are upright.
   corner2: {rotate_180: true}
+  # 3D Diffusion Policy's Meta-World wrapper moves corner2 closer (model.cam_pos[2] = [0.6, 0.295, 0.8],
+  # its MetaWorldEnv); `--camera corner2-dp3` renders demos and evaluations from there.
+  corner2-dp3: {model_camera: corner2, pos: [0.6, 0.295, 0.8], rotate_180: true}
   corner: {rotate_180: false}
   corner3: {rotate_180: true}
   corner4: {rotate_180: true}

@@ -1,0 +1,305 @@
+"""Hostile input and interrupted or concurrent work: one `error:` line before any work, nothing
+written is lost, a run resumes only under its own config, stores are verified, runs are locked."""
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from helpers import write_random_store
+
+from harness.atomic import HOST, remove_stale_temps, write_text_atomic
+from harness.budgets import resolve
+from harness.cli import main
+from harness.data.demo_store import DemoDataset, DemoWriter, check_output_dir
+from harness.errors import HarnessError
+from harness.jobs.runner import _prepare_run_dir, demo_path, ensure_demos, run_one
+from harness.locks import Lock
+from harness.runs import DatasetRef, RunDir, RunIdentity, RunRecord
+from harness.suites.base import SuiteConfig
+
+BUDGET = Path(__file__).resolve().parent.parent / "harness" / "configs" / "budgets" / "smoke.yaml"
+
+
+def cli(capsys, *argv):
+    rc = main(list(argv))
+    captured = capsys.readouterr()
+    return rc, captured.err.strip().splitlines()
+
+
+def dead_pid() -> int:
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+# --- 3. numbers and budget values, checked before any work ------------------------------------
+@pytest.mark.parametrize("argv, message", [
+    (["run", "--suite", "smoke", "--seeds", "1000000000"], "--seeds: must be in [1, 100]"),
+    (["run", "--suite", "smoke", "--seeds", "99999999999999999999"], "--seeds: must be in [1, 100]"),
+    (["run", "--suite", "smoke", "--first-seed", "-5"], "--first-seed: must be in [0, 9999]"),
+    (["run", "--suite", "smoke", "--first-seed", "9999", "--seeds", "2"], "reaches seed 10000"),
+    (["run", "--suite", "smoke", "--policies", ","], "names no policy"),
+    (["eval", "--run", "x", "--episodes", "0"], "--episodes: must be in [1, 100000], got 0"),
+    (["eval", "--run", "x", "--episodes", "-2"], "--episodes: must be in [1, 100000], got -2"),
+    (["collect", "--suite", "smoke", "--task", "reach", "--episodes", "abc", "--out", "x"], "expected an integer"),
+    (["run", "--suite", "smoke", "--option", "dp.feature_dim=abc"], "feature_dim should be int, got str 'abc'"),
+])
+def test_bad_numbers_are_one_error_line_before_any_work(tmp_path, capsys, monkeypatch, argv, message):
+    monkeypatch.chdir(tmp_path)
+    rc, err = cli(capsys, *argv)
+    assert rc == 2 and len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
+    assert list(tmp_path.iterdir()) == []  # no runs/, no data/
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("    episodes: 2", "    episodes: 0"), "eval: episodes must be at least 1, got 0"),
+    (("    epochs: 10 ", "    epochs: -2 "), "train: epochs must be at least 1, got -2"),
+    (("    epochs: 10 ", "    epochs: ten "), "train: epochs should be int, got str 'ten'"),
+    (("    lr: 3.0e-4", "    lr: 1e-4"), "train: lr should be float, got str '1e-4'"),  # YAML 1.1 reads 1e-4 as text
+    (("name: smoke", "name: ../../../../escaped"), "cannot name a folder"),
+])
+def test_bad_budget_values_name_the_key_and_the_file(tmp_path, capsys, monkeypatch, edit, message):
+    budget = tmp_path / "budget.yaml"
+    assert edit[0] in BUDGET.read_text()
+    budget.write_text(BUDGET.read_text().replace(*edit))
+    monkeypatch.chdir(tmp_path)
+    rc, err = cli(capsys, "run", "--suite", "smoke", "--budget", str(budget))
+    assert rc == 2 and len(err) == 1 and message in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["budget.yaml"]
+
+
+def test_non_utf8_budget_and_unusable_output_folders(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "bin.yaml").write_bytes(b"name: x\xff\xfe\n")
+    assert cli(capsys, "run", "--suite", "smoke", "--budget", "bin.yaml")[1] == [
+        "error: budget file bin.yaml is not UTF-8 text"]
+    (tmp_path / "a_file").write_text("keep")
+    rc, err = cli(capsys, "report", "--runs", "runs", "--out", "a_file")
+    assert rc == 2 and err == ["error: --out a_file is a file, not a folder"]
+    rc, err = cli(capsys, "run", "--suite", "smoke", "--data", "a_file/sub")
+    assert rc == 2 and len(err) == 1 and "--data a_file/sub cannot be created" in err[0]
+    assert (tmp_path / "a_file").read_text() == "keep"
+
+
+def test_run_names_cannot_escape_the_results_root():
+    with pytest.raises(HarnessError, match="cannot name a folder"):
+        RunIdentity("metaworld", "reach", "../../etc", "smoke", 0)
+    with pytest.raises(HarnessError, match="non-negative"):
+        RunIdentity("metaworld", "reach", "dp", "smoke", -1)
+
+
+# --- 1. resume only under the same config --------------------------------------------------------
+def _record(config, identity, dataset_path) -> RunRecord:
+    return RunRecord(identity=identity, group="easy", config=config, config_hash=config.hash(),
+                     dataset=DatasetRef(str(dataset_path), "0" * 64, 1, 1), suite_config={},
+                     simulator_versions={}, code_sha="x", python="3", platform="p", packages={}, started="t")
+
+
+def test_resume_under_another_config_names_the_difference_and_restart_starts_afresh(tmp_path, capsys):
+    config = resolve("smoke", "metaworld", "dp")
+    identity = RunIdentity("smoke", "button-press-topdown", "dp", "smoke", 0)
+    run_dir = RunDir.of(tmp_path, identity)
+    run_dir.write_record(_record(config, identity, tmp_path / "d.zarr"))
+    run_dir.checkpoint.parent.mkdir(parents=True)
+    run_dir.checkpoint.write_bytes(b"checkpoint of the old config")
+    changed = dataclasses.replace(config, train=dataclasses.replace(config.train, lr=1e-4),
+                                  policy_options={**config.policy_options, "down_dims": [16, 32]})
+    with pytest.raises(HarnessError, match=r"another config \(policy_options\.down_dims: \[32, 64\] -> \[16, 32\]; "
+                                           r"train\.lr: 0\.0003 -> 0\.0001\); re-run with --restart"):
+        _prepare_run_dir(run_dir, changed, restart=False)
+    assert run_dir.checkpoint.exists()  # nothing touched
+    run_dir.checkpoint.rename(run_dir.checkpoint.with_name("aside.pt"))
+    assert _prepare_run_dir(run_dir, changed, restart=False) is None  # nothing trained yet: a fresh start
+    run_dir.checkpoint.with_name("aside.pt").rename(run_dir.checkpoint)
+    assert _prepare_run_dir(run_dir, config, restart=False).config_hash == config.hash()
+    assert "interrupted" in capsys.readouterr().out  # status 'running' with no live holder
+    assert _prepare_run_dir(run_dir, changed, restart=True) is None
+    assert not run_dir.checkpoint.exists() and not run_dir.record_path.exists()
+
+
+def test_a_checkpoint_carries_its_config_hash(tmp_path):
+    torch = pytest.importorskip("torch")
+    from helpers import policy_context_for_tests
+
+    from harness.budgets import WindowSpec
+    from harness.data.sampler import WindowSampler, compute_stats
+    from harness.policy_factory import build_policy
+    from harness.train.trainer import Trainer
+
+    config = resolve("smoke", "metaworld", "dp")
+    config = dataclasses.replace(config, train=dataclasses.replace(config.train, epochs=1))
+    dataset = write_random_store(tmp_path / "d.zarr", config.image_size, episodes=1)
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
+
+    def trainer(config_hash):
+        torch.manual_seed(0)
+        policy = build_policy(config, policy_context_for_tests(config))
+        policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
+        return Trainer(policy, WindowSampler(dataset, WindowSpec(2, 2, 4), policy.obs_keys), config.train, run_dir,
+                       seed=0, progress=False, config_hash=config_hash)
+
+    trainer("aaaa").fit()
+    assert torch.load(run_dir.checkpoint, weights_only=False)["config_hash"] == "aaaa"
+    with pytest.raises(HarnessError, match="written under config aaaa, this run's is bbbb; re-run with --restart"):
+        trainer("bbbb").load()
+
+
+# --- 2. corrupted stores are caught before training ---------------------------------------------
+@pytest.mark.parametrize("corruption", ["deleted chunk", "edited actions", "forged hash", "truncated chunk"])
+def test_corrupted_store_is_one_clear_error_before_training(tmp_path, corruption):
+    import zarr
+
+    suite = type("S", (), {"name": "smoke"})()
+    config = resolve("smoke", "metaworld", "dp")
+    path = demo_path(tmp_path, suite, "reach", config)
+    write_random_store(path, config.image_size)
+    chunk = next(p for p in sorted((path / "data" / "rgb").rglob("*")) if p.is_file() and p.name != "zarr.json")
+    if corruption == "deleted chunk":
+        chunk.unlink()
+    elif corruption == "truncated chunk":
+        chunk.write_bytes(chunk.read_bytes()[:10])
+    elif corruption == "edited actions":
+        zarr.open_group(str(path), mode="r+")["data/action"][0] = 42.0
+    else:
+        group = zarr.open_group(str(path), mode="r+")
+        group.attrs["content_hash"] = "f" * 64
+    with pytest.raises(HarnessError, match=f"dataset {path} is corrupt"):
+        ensure_demos(suite, "reach", config, tmp_path, progress=False)
+    dataset, verified = ensure_demos(suite, "reach", config, tmp_path, progress=False, verify=False) \
+        if corruption != "truncated chunk" else (None, False)
+    assert not verified  # --no-verify is recorded as such
+
+
+def test_a_clean_store_is_verified_and_recorded_so(tmp_path):
+    suite = type("S", (), {"name": "smoke"})()
+    config = resolve("smoke", "metaworld", "dp")
+    path = demo_path(tmp_path, suite, "reach", config)
+    digest = write_random_store(path, config.image_size).content_hash
+    dataset, verified = ensure_demos(suite, "reach", config, tmp_path, progress=False)
+    assert verified and dataset.content_hash == digest
+
+
+# --- 4. --overwrite replaces only a demo store; a finished store is never replaced by a racer ----
+def test_overwrite_refuses_a_folder_that_is_not_a_demo_store(tmp_path, capsys):
+    source = tmp_path / "src"
+    source.mkdir()
+    (source / "main.py").write_text("print('precious')")
+    rc, err = cli(capsys, "collect", "--suite", "smoke", "--task", "button-press-topdown", "--episodes", "1",
+                  "--out", str(source), "--overwrite", "--quiet")
+    assert rc == 2 and err == [f"error: output {source} is not a demo store; --overwrite replaces only a dataset, "
+                               "never another folder"]
+    assert (source / "main.py").read_text() == "print('precious')"
+    store = write_random_store(tmp_path / "d.zarr", (8, 8)).path
+    check_output_dir(store, overwrite=True)  # a demo store may be replaced
+
+
+def test_a_concurrent_collection_does_not_replace_a_finished_store(tmp_path):
+    out = tmp_path / "d.zarr"
+    first, second = DemoWriter(out, {}), DemoWriter(out, {})  # both started before either finished
+    episode = {"action": __import__("numpy").zeros((3, 2), "float32")}
+    first.add_episode(episode, seed=0)
+    second.add_episode(episode, seed=1)
+    digest = first.commit()
+    with pytest.raises(HarnessError, match="appeared while collecting"):
+        second.commit()
+    second.abort()
+    assert DemoDataset(out).content_hash == digest
+
+
+# --- 6. locks: a live holder makes the second process skip; a killed holder frees the lock -------
+HOLD = "import sys, time; from harness.locks import Lock; Lock(sys.argv[1]).acquire(wait=False); print('held', " \
+       "flush=True); time.sleep(60)"
+
+
+def test_a_run_held_by_a_live_process_is_skipped_and_a_killed_holder_frees_it(tmp_path, capsys):
+    identity = RunIdentity("smoke", "button-press-topdown", "dp", "smoke", 0)
+    run_dir = RunDir.of(tmp_path / "runs", identity)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run_dir.lock)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        suite = type("S", (), {"name": "smoke", "check_task": lambda self, task: task})()
+        assert run_one(suite, identity.task, resolve("smoke", "metaworld", "dp"), 0, tmp_path / "runs",
+                       tmp_path / "data", progress=False) is None
+        assert f"(in use by pid {holder.pid} on {HOST})" in capsys.readouterr().out
+        assert Lock(run_dir.lock).is_held_elsewhere()
+    finally:
+        holder.kill()  # SIGKILL: no clean-up code runs
+        holder.wait()
+    assert not Lock(run_dir.lock).is_held_elsewhere()
+    with Lock(run_dir.lock):
+        pass
+
+
+def test_a_second_collector_waits_for_the_first(tmp_path):
+    lock = tmp_path / ".d.zarr.lock"
+    holder = subprocess.Popen([sys.executable, "-c", HOLD.replace("time.sleep(60)", "time.sleep(1.5)"), str(lock)],
+                              stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    waited = []
+    started = time.perf_counter()
+    second = Lock(lock)
+    assert second.acquire(wait=True, poll_seconds=0.1, on_wait=waited.append)
+    second.release()
+    holder.wait()
+    assert waited == [f"pid {holder.pid} on {HOST}"] and time.perf_counter() - started > 0.5
+
+
+# --- 7. leftovers of killed processes are removed; results keep the user's umask ------------------
+def test_stale_temps_of_dead_processes_are_removed_and_live_ones_kept(tmp_path):
+    dead, alive = dead_pid(), os.getpid()
+    stale_file = tmp_path / "checkpoints" / f".latest.pt.{HOST}.{dead}.k2j4.tmp.pt"
+    stale_dir = tmp_path / f".100x100.zarr.{HOST}.{dead}.tmp"
+    live = tmp_path / f".run.json.{HOST}.{alive}.abcd.tmp.json"
+    other_host = tmp_path / f".run.json.elsewhere.{dead}.abcd.tmp.json"
+    for path in (stale_file, live, other_host):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("")
+    (stale_dir / "data").mkdir(parents=True)
+    (tmp_path / "run.json").write_text("{}")
+    assert sorted(remove_stale_temps(tmp_path)) == sorted([stale_file, stale_dir])
+    assert live.exists() and other_host.exists() and (tmp_path / "run.json").exists()
+
+
+def test_atomic_writes_keep_the_umask(tmp_path):
+    previous = os.umask(0o022)
+    try:
+        write_text_atomic(tmp_path / "table.md", "x")
+    finally:
+        os.umask(previous)
+    assert (tmp_path / "table.md").stat().st_mode & 0o777 == 0o644
+
+
+# --- 5. broken run directories: one error line, never a traceback --------------------------------
+def test_broken_run_records_and_weights_are_one_error_line(tmp_path, capsys):
+    pytest.importorskip("torch")
+    config = resolve("smoke", "metaworld", "dp")
+    identity = RunIdentity("smoke", "button-press-topdown", "dp", "smoke", 0)
+    run_dir = RunDir.of(tmp_path / "runs", identity)
+    dataset = write_random_store(tmp_path / "d.zarr", config.image_size)
+    record = _record(config, identity, dataset.path)
+    record.status = "complete"
+    record.success_top_k, record.top_k = 0.5, 5
+    record.suite_config = dataclasses.asdict(SuiteConfig.packaged("smoke"))
+    run_dir.write_record(record)
+    run_dir.weights.parent.mkdir(parents=True)
+    for content in (b"", b"\x80garbage", b"PK\x03\x04truncated"):
+        run_dir.weights.write_bytes(content)
+        rc, err = cli(capsys, "eval", "--run", str(run_dir.path), "--episodes", "1")
+        assert rc == 2 and len(err) == 1 and "cannot be loaded" in err[0], err
+    run_dir.record_path.write_text("{not json")
+    rc, err = cli(capsys, "eval", "--run", str(run_dir.path))
+    assert rc == 2 and len(err) == 1 and "is not a readable run record (JSONDecodeError)" in err[0]
+    for broken in ({"suite": "smoke"}, {**record.to_json(), "evaluations": None},
+                   {**record.to_json(), "seed": "zero"}):
+        run_dir.record_path.write_text(json.dumps(broken))
+        rc, err = cli(capsys, "eval", "--run", str(run_dir.path))
+        assert rc == 2 and len(err) == 1 and str(run_dir.record_path) in err[0], err
+    run_dir.record_path.write_bytes(b"\xff\xfe")
+    rc, err = cli(capsys, "report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "report"))
+    assert rc == 2 and err == [f"error: no completed runs under {tmp_path / 'runs'}; train some with `harness run`"]
+    assert not list((tmp_path / "report").iterdir())  # nothing half-written
