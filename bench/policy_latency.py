@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from harness.budgets import parse_options, resolve, with_options
+from harness.devices import autocast
 from harness.policy_factory import build_policy, policy_context
 from harness.suites.base import SuiteConfig
 
@@ -52,7 +53,7 @@ def median_seconds(fn, repeats: int) -> float:
 
 
 def model_latency(budget: str, policy_name: str, repeats: int, train: bool = True,
-                  options: dict | None = None) -> tuple[float, float, int]:
+                  options: dict | None = None, precision: str = "fp32") -> tuple[float, float, int]:
     config = with_options(resolve(budget, "metaworld", policy_name), options or {})
     policy = build_policy(config, policy_context(config, SUITE, 4, 4))
     policy.fit_normalizer({k: {"min": -np.ones(4), "max": np.ones(4)} for k in ("action", "proprio")})
@@ -62,7 +63,9 @@ def model_latency(budget: str, policy_name: str, repeats: int, train: bool = Tru
     batch = synthetic_batch(config, config.train.batch_size)
 
     def train_step():
-        loss, _ = policy.compute_loss(batch)
+        with autocast(torch.device("cpu"), precision):  # as the trainer does: forward only
+            loss, _ = policy.compute_loss(batch)
+        loss = loss.float()
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
@@ -117,19 +120,27 @@ def main() -> None:
     parser.add_argument("--data", help="an 84x84 demo store, to measure the data-loading share")
     parser.add_argument("--inference-only", action="store_true", help="skip train steps (paper-size models)")
     parser.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE", help="as in `harness run`")
+    parser.add_argument("--precisions", default="fp32",
+                        help="comma list of autocast precisions for the train step, e.g. fp32,bf16 (measured "
+                             "one after the other per policy, so their ratio compares)")
     args = parser.parse_args()
     options = parse_options(args.option)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print(f"{'budget':7s} {'policy':10s} {'params':>9s} {'train step (s)':>15s} {'inference (s)':>14s} "
-          f"{'vs dp (train, infer)':>22s}")
+    precisions = args.precisions.split(",")
+    print(f"{'budget':7s} {'policy':10s} {'precision':9s} {'params':>9s} {'train step (s)':>15s} "
+          f"{'inference (s)':>14s} {'vs dp (train, infer)':>22s} {'train vs fp32':>14s}")
     for budget in args.budgets.split(","):
         reference = None
         for policy_name in args.policies.split(","):
-            step, infer, params = model_latency(budget, policy_name, args.repeats, train=not args.inference_only,
-                                                options=options)
-            reference = reference or (step, infer)
-            print(f"{budget:7s} {policy_name:10s} {params / 1e6:8.2f}M {step:15.3f} {infer:14.4f} "
-                  f"{step / reference[0]:10.2f}x {infer / reference[1]:9.2f}x")
+            fp32_step = None
+            for precision in precisions:
+                step, infer, params = model_latency(budget, policy_name, args.repeats, train=not args.inference_only,
+                                                    options=options, precision=precision)
+                reference = reference or (step, infer)
+                fp32_step = step if precision == "fp32" else fp32_step
+                versus = f"{step / fp32_step:13.2f}x" if fp32_step else f"{'':14s}"
+                print(f"{budget:7s} {policy_name:10s} {precision:9s} {params / 1e6:8.2f}M {step:15.3f} {infer:14.4f} "
+                      f"{step / reference[0]:10.2f}x {infer / reference[1]:9.2f}x {versus}", flush=True)
     if args.data:
         lazy, ram = data_wait_share(args.data, args.policies.split(",")[0], steps=30)
         print(f"data-loading share of step time (cpu budget, batch 64): lazy zarr reads {100 * lazy:.1f}%, "

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from harness import registry, seeding
 from harness.atomic import ensure_output_dir
+from harness.devices import DEVICE_CHOICES, PRECISIONS, check_device_spec, resolve_device
 from harness.errors import HarnessError
 from harness.train.loggers import LOGGERS
 
@@ -36,6 +37,13 @@ def _count(minimum: int, maximum: int):
 
     parse.__name__ = "integer"
     return parse
+
+
+def _device(text: str) -> str:
+    try:
+        return check_device_spec(text)
+    except HarnessError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _suite(name: str):
@@ -156,6 +164,14 @@ def _seeds(args: argparse.Namespace) -> list[int]:
     return list(range(args.first_seed, last + 1))
 
 
+def _configured(config, suite, args: argparse.Namespace):
+    """The command line's settings over the budget's: --camera, --precision."""
+    config = _with_camera(config, suite, args)
+    if args.precision is not None and args.precision != config.train.precision:
+        config = dataclasses.replace(config, train=dataclasses.replace(config.train, precision=args.precision))
+    return config
+
+
 def _with_camera(config, suite, args: argparse.Namespace):
     """`--camera NAME`: another camera of the suite for demos and evaluation (changes the config hash)."""
     if args.camera is None or args.camera == suite.config.camera:
@@ -190,12 +206,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     suite = _suite(args.suite)
     _policies(args.policy)
     options = _options(args, [args.policy])
-    config = _with_camera(with_options(resolve(args.budget, suite.name, args.policy,
-                                                suite.group_of(suite.check_task(args.task))), options), suite, args)
+    config = _configured(with_options(resolve(args.budget, suite.name, args.policy,
+                                              suite.group_of(suite.check_task(args.task))), options), suite, args)
+    resolve_device(args.device)
     policy_config(config)  # a bad policy option fails here, before any work
     _run_locations(args)
     run_one(suite, args.task, config, args.seed, Path(args.out), Path(args.data), progress=not args.quiet,
-            logger=args.logger, restart=args.restart, verify=args.verify)
+            logger=args.logger, restart=args.restart, verify=args.verify, device=args.device)
     return 0
 
 
@@ -216,11 +233,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     plan = [(suite, task, config, seed) for suite in suites
             for task in (suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks)
             for policy in policies
-            for config in [_with_camera(with_options(resolve(budget, suite.name, policy, suite.group_of(task)),
-                                                     options), suite, args)]
+            for config in [_configured(with_options(resolve(budget, suite.name, policy, suite.group_of(task)),
+                                                    options), suite, args)]
             for seed in seeds]
     for config in {c.hash(): c for _, _, c, _ in plan}.values():
         policy_config(config)  # a bad policy option fails here, before any work
+    resolve_device(args.device)
     _run_locations(args)
     print(f"{len(plan)} runs: suites {','.join(s.name for s in suites)}; policies {','.join(policies)}; "
           f"seeds {seeds}; budget {budget}; results in {args.out}")
@@ -228,7 +246,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for suite, task, config, seed in plan:
         try:
             run_one(suite, task, config, seed, Path(args.out), Path(args.data), progress=not args.quiet,
-                    logger=args.logger, restart=args.restart, verify=args.verify)
+                    logger=args.logger, restart=args.restart, verify=args.verify, device=args.device)
         except HarnessError as exc:
             if not args.keep_going:
                 raise
@@ -247,7 +265,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if args.temporal_ensemble is not None and args.temporal_ensemble < 0:
         raise HarnessError(f"--temporal-ensemble must be >= 0, got {args.temporal_ensemble}")
     execution = Execution(asynchronous=args.asynchronous, temporal_ensemble=args.temporal_ensemble)
-    evaluate_run(Path(args.run), args.episodes, args.workers, videos=args.videos, execution=execution)
+    evaluate_run(Path(args.run), args.episodes, args.workers, videos=args.videos, execution=execution,
+                 device=args.device)
     return 0
 
 
@@ -256,9 +275,10 @@ def cmd_bench_inference(args: argparse.Namespace) -> int:
     from harness.report.markdown import to_markdown
 
     policies = _policies(args.policies)
+    resolve_device(args.device)
     ensure_output_dir(Path(args.out), "--out")
     table = bench_inference(args.suite, args.task, policies, args.budget, args.steps, _options(args, policies),
-                            Path(args.out), threads=args.threads, progress=not args.quiet)
+                            Path(args.out), threads=args.threads, progress=not args.quiet, device=args.device)
     print(to_markdown(table[["policy", "mode", "fps", "vs_sync", "inference_ms", "env_step_ms"]]))
     print(f"wrote {Path(args.out) / 'inference_speed.csv'}")
     return 0
@@ -285,9 +305,13 @@ def cmd_report(args: argparse.Namespace) -> int:
 def _add_run_location(p: argparse.ArgumentParser) -> None:
     p.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE",
                    help="a policy option over the budget's, e.g. dp_dinov2.weights=random (repeatable)")
+    p.add_argument("--device", type=_device, default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA when present)")
     p.add_argument("--out", default="runs", help="results store root (default: runs)")
     p.add_argument("--data", default="data", help="demo dataset cache (default: data)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="autocast precision of the forward pass (default: the budget's train.precision; changes "
+                        "the config hash); weights, loss and EMA stay fp32")
     p.add_argument("--camera", help="a camera of the suite for demos and evaluation, e.g. corner2-dp3 "
                    "(3D Diffusion Policy's placement; default: the suite's)")
     p.add_argument("--restart", action="store_true",
@@ -319,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (a .zarr store)")
     p.add_argument("--expert", help="expert name (default: the suite's)")
     p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the paper's for the suite)")
+    p.add_argument("--precision", choices=PRECISIONS, default=None,
+                   help="autocast precision of the forward pass (default: the budget's train.precision; changes "
+                        "the config hash); weights, loss and EMA stay fp32")
     p.add_argument("--camera", help="camera name (default: the suite's)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -358,6 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", required=True, help="a run directory (holds run.json)")
     p.add_argument("--episodes", type=_count(1, MAX_EPISODES), default=20)
     p.add_argument("--workers", type=_count(1, 256), default=None)
+    p.add_argument("--device", type=_device, default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA when present)")
     p.add_argument("--videos", action="store_true", help="write mp4s of the first episodes")
     p.add_argument("--async", dest="asynchronous", action="store_true",
                    help="asynchronous inference: a background thread keeps predicting while actions execute")
@@ -374,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | a .yaml (model sizes)")
     p.add_argument("--steps", type=_count(1, 1_000_000), default=200, help="environment steps per policy and mode")
     p.add_argument("--out", default="runs/bench", help="writes inference_speed.csv here (the report reads it)")
+    p.add_argument("--device", type=_device, default="cpu", help=f"{DEVICE_CHOICES} (default cpu)")
     p.add_argument("--threads", type=_count(1, 1024), default=1,
                    help="torch intra-op threads in every mode (default 1)")
     p.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE", help="as in `harness run`")

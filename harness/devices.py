@@ -45,6 +45,17 @@ def resolve_device(spec: str):
     return torch.device(f"cuda:{index}")
 
 
+def device_name(device) -> str:
+    """What the run record keeps besides `cuda:0`: the GPU's model, or the CPU's architecture."""
+    import platform
+
+    import torch
+
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    return f"cpu ({platform.machine()}, {torch.get_num_threads()} torch threads)"
+
+
 def check_precision(precision: str) -> str:
     if precision not in PRECISIONS:
         raise HarnessError(f"precision {precision!r}: expected one of {', '.join(PRECISIONS)}")

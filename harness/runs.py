@@ -90,6 +90,9 @@ class RunRecord:
     packages: dict[str, str]
     started: str
     status: str = "running"
+    device: str = "cpu"  # where it trained (cpu, cuda:N); precision: the autocast dtype of its forward pass
+    device_name: str = ""
+    precision: str = "fp32"
     updated: str | None = None
     finished: str | None = None
     policy_provenance: dict[str, Any] = field(default_factory=dict)
@@ -209,7 +212,8 @@ def finished_records(root: Path) -> list[tuple[RunRecord, Path]]:
 
 @dataclass
 class FinishedRun:
-    """A finished run loaded for re-use: its record, suite, dataset and policy with its final weights."""
+    """A finished run loaded for re-use: its record, suite, dataset and policy with its final weights
+    (loaded onto the CPU first, whatever device wrote them, then moved to the one asked for)."""
 
     run_dir: RunDir
     record: RunRecord
@@ -219,7 +223,7 @@ class FinishedRun:
     dataset: Any
 
 
-def load_finished(path: Path) -> FinishedRun:
+def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
     import torch
 
     from harness import registry
@@ -243,7 +247,7 @@ def load_finished(path: Path) -> FinishedRun:
     except Exception as exc:  # truncated, foreign or garbage files all end here
         raise HarnessError(f"{run_dir.weights} cannot be loaded ({exc.__class__.__name__}); "
                            "re-run training with `harness train` to rewrite it") from exc
-    return FinishedRun(run_dir, record, suite, context, policy.eval(), dataset)
+    return FinishedRun(run_dir, record, suite, context, policy.to(device).eval(), dataset)
 
 
 def _suite_config(record: RunRecord):

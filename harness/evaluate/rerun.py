@@ -12,22 +12,26 @@ from harness.runs import load_finished
 
 
 def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
-                 execution: Execution = SYNC) -> dict:
+                 execution: Execution = SYNC, device: str = "auto") -> dict:
+    from harness.devices import resolve_device
     from harness.evaluate.evaluator import Evaluator
 
-    finished = load_finished(run)
+    torch_device = resolve_device(device)
+    finished = load_finished(run, torch_device)
     record, run_dir = finished.record, finished.run_dir
     config = record.config
     if workers is not None:
         config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, workers=workers))
     identity = record.identity
-    evaluator = Evaluator(config, finished.suite, identity.task, finished.context, identity.seed, run_dir, execution)
+    evaluator = Evaluator(config, finished.suite, identity.task, finished.context, identity.seed, run_dir, execution,
+                          device=str(torch_device))
     try:
         result = evaluator.evaluate(finished.policy, episodes, video_dir=run_dir.videos if videos else None)
     finally:
         evaluator.close()
     out = run_dir.reevaluation(episodes, None if execution == SYNC else execution.label())
-    write_json_atomic(out, {**result.to_dict(), "execution": dataclasses.asdict(execution)})
+    write_json_atomic(out, {**result.to_dict(), "execution": dataclasses.asdict(execution),
+                            "device": str(torch_device)})
     rate = sum(e["steps_per_second"] for e in result.episodes) / len(result.episodes)
     print(f"{identity.task} {identity.policy} seed {identity.seed} ({execution.label()}): success "
           f"{100 * result.success_rate:.1f}% over {episodes} evaluation episodes, {rate:.1f} steps/s -> {out}")

@@ -40,9 +40,14 @@ def _timed_steps(env, act, seed: int, steps: int) -> float:
 
 
 def bench_inference(suite_name: str, task: str, policies: list[str], budget: str, steps: int,
-                    options: dict, out: Path, threads: int = 1, progress: bool = True) -> pd.DataFrame:
+                    options: dict, out: Path, threads: int = 1, progress: bool = True,
+                    device: str = "cpu") -> pd.DataFrame:
     import numpy as np
     import torch
+
+    from harness.devices import resolve_device
+
+    torch_device = resolve_device(device)
 
     # Fixed, so sync and async compare: small models run slower, not faster, on several sleeping
     # OpenMP threads (measured here: DP's sync inference 65 ms with 2 threads, 18 ms with 1).
@@ -63,11 +68,11 @@ def bench_inference(suite_name: str, task: str, policies: list[str], budget: str
             policy = build_policy(config, context)
             policy.fit_normalizer({k: {"min": -np.ones(d), "max": np.ones(d)}
                                    for k, d in (("action", env.action_dim), ("proprio", proprio_dim))})
-            policy.eval()
+            policy.to(torch_device).eval()
             zero = np.zeros(context.action_dim, dtype=np.float32)
             env_seconds = _timed_steps(env, lambda _obs, action=zero: action, seed, steps)
             for execution in MODES:
-                actor = ChunkActor(policy, config.horizons, execution)
+                actor = ChunkActor(policy, config.horizons, execution, str(torch_device))
                 actor.reset()
                 _timed_steps(env, actor, seed, 2 * config.horizons.action_horizon)  # warm-up, not counted
                 actor.reset()  # also stops the warm-up's worker
@@ -80,7 +85,7 @@ def bench_inference(suite_name: str, task: str, policies: list[str], budget: str
                              "inference_ms": 1000 * statistics.median(actor.inference_seconds),
                              "predictions": len(actor.inference_seconds), "env_step_ms": 1000 * env_seconds / steps,
                              "action_horizon": config.horizons.action_horizon, "steps": steps,
-                             "threads": torch.get_num_threads()})
+                             "threads": torch.get_num_threads(), "device": str(torch_device)})
         finally:
             env.close()
     table = pd.DataFrame(rows)

@@ -17,6 +17,7 @@ from harness.budgets import RunConfig
 from harness.data.collect import collect
 from harness.data.demo_store import DemoDataset
 from harness.data.sampler import WindowSampler, compute_stats
+from harness.devices import device_name
 from harness.errors import HarnessError
 from harness.evaluate.metrics import top_k_for_suite, top_k_phrase, top_k_success
 from harness.locks import Lock
@@ -113,8 +114,11 @@ def policy_metrics(eval_history: list[dict[str, Any]], suite: str) -> dict[str, 
 
 def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Path, data_root: Path,
             progress: bool = True, logger: str = "none", restart: bool = False,
-            verify: bool = True) -> RunRecord | None:
+            verify: bool = True, device: str = "auto") -> RunRecord | None:
     """One run under its directory's lock; None when another live process holds that lock."""
+    from harness.devices import resolve_device
+
+    torch_device = resolve_device(device)  # CUDA asked where there is none: one error, before any work
     suite.check_task(task)
     identity = RunIdentity(suite.name, task, config.policy, config.budget, seed)
     run_dir = RunDir.of(out_root, identity)
@@ -123,13 +127,14 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
         print(f"skip {run_dir.path} (in use by {lock.holder()})")
         return None
     try:
-        return _run_locked(suite, task, config, identity, run_dir, Path(data_root), progress, logger, restart, verify)
+        return _run_locked(suite, task, config, identity, run_dir, Path(data_root), progress, logger, restart, verify,
+                           torch_device)
     finally:
         lock.release()
 
 
 def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentity, run_dir: RunDir,
-                data_root: Path, progress: bool, logger: str, restart: bool, verify: bool) -> RunRecord:
+                data_root: Path, progress: bool, logger: str, restart: bool, verify: bool, device) -> RunRecord:
     import torch
 
     from harness.evaluate.evaluator import Evaluator
@@ -148,7 +153,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         dataset=DatasetRef(str(dataset.path), dataset.content_hash, dataset.n_episodes, dataset.n_frames,
                            dataset.attrs.get("expert_success_rate"), verified),
         suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
-        **provenance.environment(), started=previous.started if previous else now())
+        **provenance.environment(), started=previous.started if previous else now(),
+        device=str(device), device_name=device_name(device), precision=config.train.precision)
     run_dir.write_record(record)
     evaluator = None
     started = time.perf_counter()
@@ -162,7 +168,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         policy.fit_normalizer(stats)
         in_memory = dataset.load_into_memory(IN_MEMORY_BYTES)
         sampler = WindowSampler(dataset, config.horizons, policy.obs_keys)
-        evaluator = Evaluator(config, suite, task, context, seed, run_dir)
+        evaluator = Evaluator(config, suite, task, context, seed, run_dir, device=str(device))
         final_epoch = config.train.epochs
 
         def evaluate(eval_policy, epoch: int) -> dict[str, Any]:
@@ -171,9 +177,10 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
 
         trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress,
                           logger=open_logger(logger, run_dir, str(run_dir.path), config.to_dict()),
-                          config_hash=config_hash)
+                          config_hash=config_hash, device=device)
         state = trainer.fit()
-        final_state = trainer.eval_policy().state_dict()
+        # CPU tensors: the weights load on any machine, with or without the device they trained on.
+        final_state = {key: value.detach().cpu() for key, value in trainer.eval_policy().state_dict().items()}
         write_atomic(run_dir.weights, lambda tmp: torch.save(final_state, tmp))
         for key, value in policy_metrics(state.eval_history, suite.config.simulator).items():
             setattr(record, key, value)

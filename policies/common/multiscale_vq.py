@@ -141,6 +141,7 @@ class MultiScaleQuantizer(nn.Module):
         """Set the dead codes of each layer to randomly chosen current input vectors."""
         if vectors.dim() == 5:  # (B, M, C, h, w) -> (M, n, C)
             vectors = vectors.permute(1, 0, 3, 4, 2).reshape(vectors.shape[1], -1, vectors.shape[2])
+        vectors = vectors.to(self.codebooks.dtype)  # under bf16/fp16 autocast the features are half precision
         for layer in range(self.layers):
             slots = dead[layer].nonzero().squeeze(1)
             if len(slots) == 0:

@@ -16,6 +16,9 @@ defaults:
     lr_schedule: cosine
     warmup_steps: 100
     grad_clip: null  # as Diffusion Policy's and DP3's training loops (no clipping)
+    # bf16 autocast is slower on this 2-core CPU for every policy at this size (train step vs fp32:
+    # DP 1.89x, DP-depth 2.61x, H3DP 1.02x, DP3 2.35x, CARP 1.18x; bench/policy_latency.py --precisions).
+    precision: fp32
     ema: true
     eval_untrained: true
     eval_every_epochs: 5  # 10 evaluations = 2k: the top-5 is a top-5, not the mean of the curve

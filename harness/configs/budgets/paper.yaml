@@ -18,6 +18,8 @@ defaults:
     lr_schedule: cosine
     warmup_steps: 500  # not in the paper: Diffusion Policy's default
     grad_clip: null  # not in the paper; Diffusion Policy's and DP3's training loops do not clip
+    # not in the paper; fp32 as the baselines' code, until bench/gpu_check.py has measured bf16 on a GPU
+    precision: fp32
     ema: true  # not in the paper: Diffusion Policy's EMA (power 0.75, max decay 0.9999)
     eval_every_epochs: 200  # Section 4.1.1
     checkpoint_every_epochs: 50

@@ -15,6 +15,7 @@ defaults:
     lr_schedule: cosine
     warmup_steps: 5
     grad_clip: null  # as Diffusion Policy's and DP3's training loops (no clipping)
+    precision: fp32
     ema: true
     eval_untrained: true
     eval_every_epochs: 1
