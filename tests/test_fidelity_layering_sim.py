@@ -49,15 +49,16 @@ def pixel_classes(mujoco, model):
     return geoms, sites
 
 
-def rollout_frames(suite, task, seeds=(0, 1), every=20):
+def rollout_frames(suite, task, seeds=(0, 1), every=20, camera=None):
     """(depth (H, W), class per pixel (H, W), goal depth along the optical axis) along expert episodes."""
     import mujoco
 
-    env = suite.make_env(task, image_size=IMAGE_SIZE)
+    env = suite.make_env(task, image_size=IMAGE_SIZE, camera=camera)
     camera = env.camera_model()
     renderer = mujoco.Renderer(env.model, *IMAGE_SIZE)
     renderer.enable_segmentation_rendering()
-    camera_id = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, camera.name)
+    camera_id = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA,
+                                  suite.config.cameras[camera.name].get("model_camera", camera.name))
     rotate = bool(suite.config.cameras[camera.name].get("rotate_180", False))
     geoms, sites = pixel_classes(mujoco, env.model)
     rotation, position = camera.cam_to_world[:3, :3], camera.cam_to_world[:3, 3]
@@ -121,3 +122,20 @@ def test_every_task_object_lies_in_an_encoded_layer(metaworld_suite, h3dp_by_lay
             assert encoded_mask(policy, np.full((1, 1), goal_depth, dtype=np.float32)).all(), (n, goal_depth)
         dropped = ~encoded_mask(h3dp_by_layers[1], depth)  # N = 1: the far band is only background
         assert set(labels[dropped]) <= {"floor", "none"}, sorted(set(labels[dropped]))
+
+
+@pytest.mark.parametrize("task", TASKS[:2])
+def test_dp3s_camera_placement_keeps_objects_and_goals_in_its_encoded_layers(metaworld_suite, task):
+    """3D Diffusion Policy's corner2 placement (`--camera corner2-dp3`) with its own depth range."""
+    config = dataclasses.replace(resolve("cpu", "metaworld", "h3dp"), camera="corner2-dp3")
+    frames = rollout_frames(metaworld_suite, task, seeds=(0,), camera="corner2-dp3")
+    assert sum(int((labels == "object").sum()) > 5 for _, labels, _ in frames) >= len(frames) / 2
+    for n in LAYER_COUNTS:
+        variant = dataclasses.replace(config, policy_options={**config.policy_options, "n_layers": n})
+        context = policy_context(variant, metaworld_suite.config, 4, 4)
+        assert context.depth_range_m == (0.5, 3.5)
+        policy = build_policy(variant, context).eval()
+        for depth, labels, goal_depth in frames:
+            lost = (labels == "object") & ~encoded_mask(policy, depth)
+            assert not lost.any(), (n, depth[lost].max())
+            assert encoded_mask(policy, np.full((1, 1), goal_depth, dtype=np.float32)).all(), (n, goal_depth)

@@ -33,7 +33,10 @@ cameras:
   corner2: {rotate_180: true}
   # 3D Diffusion Policy's Meta-World wrapper moves corner2 closer (model.cam_pos[2] = [0.6, 0.295, 0.8],
   # its MetaWorldEnv); `--camera corner2-dp3` renders demos and evaluations from there.
-  corner2-dp3: {model_camera: corner2, pos: [0.6, 0.295, 0.8], rotate_180: true}
+  # Closer to the table, it sees task objects and goals at 0.6-1.3 m, so it has its own layering range:
+  # [0.5, 3.5] keeps them in an encoded band for N = 1..6 (the dropped band starts at 1.5 m for N = 1),
+  # while links of the arm farther than 1.5 m may fall into it (tests/test_fidelity_layering_sim.py).
+  corner2-dp3: {model_camera: corner2, pos: [0.6, 0.295, 0.8], rotate_180: true, depth_range_m: [0.5, 3.5]}
   corner: {rotate_180: false}
   corner3: {rotate_180: true}
   corner4: {rotate_180: true}
