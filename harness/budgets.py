@@ -21,7 +21,7 @@ import yaml
 
 from harness.devices import PRECISIONS
 from harness.errors import HarnessError
-from harness.schema import check_path_name, from_mapping
+from harness.schema import check_keys, check_path_name, from_mapping
 from harness.seeding import MAX_SEED
 
 BUDGET_NAMES = ("smoke", "cpu", "paper")
@@ -204,11 +204,40 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
         raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
     if not isinstance(raw, dict) or "defaults" not in raw or "name" not in raw:
         raise HarnessError(f"{source}: a budget needs `name` and `defaults`")
-    unknown = sorted(set(raw) - {"name", "description", "defaults", "suites"})
+    unknown = sorted(set(raw) - {"name", "description", "defaults", "suites", "resources"})
     if unknown:
         raise HarnessError(f"{source}: unknown top-level key(s) {', '.join(unknown)}")
     raw["_source"] = source
     return raw
+
+
+@dataclass(frozen=True)
+class JobResources:
+    """What one job of a grid asks its backend for (Ray: num_cpus / num_gpus). Not part of a run's
+    identity: the same run may execute anywhere."""
+
+    cpus: float = 1.0
+    gpus: float = 0.0
+
+    def __post_init__(self):
+        if self.cpus < 0 or self.gpus < 0:
+            raise ValueError(f"resources must be non-negative, got cpus={self.cpus}, gpus={self.gpus}")
+
+
+@dataclass(frozen=True)
+class BudgetResources:
+    train: JobResources = field(default_factory=JobResources)
+    collect: JobResources = field(default_factory=JobResources)
+
+
+def budget_resources(budget: str | dict[str, Any]) -> BudgetResources:
+    """The budget's `resources:` block ({train: {cpus, gpus}, collect: {cpus, gpus}}), defaults 1 CPU."""
+    raw = load_budget(budget) if isinstance(budget, str) else budget
+    block = raw.get("resources") or {}
+    where = f"{raw['_source']}: resources"
+    check_keys(BudgetResources, block, where)
+    return BudgetResources(**{kind: from_mapping(JobResources, values or {}, f"{where}: {kind}")
+                              for kind, values in block.items()})
 
 
 def variants() -> dict[str, dict[str, Any]]:

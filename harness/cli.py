@@ -14,6 +14,7 @@ from harness import registry, seeding
 from harness.atomic import ensure_output_dir
 from harness.devices import DEVICE_CHOICES, PRECISIONS, check_device_spec, resolve_device
 from harness.errors import HarnessError
+from harness.jobs import BACKENDS as BACKEND_NAMES
 from harness.train.loggers import LOGGERS
 
 
@@ -139,10 +140,29 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
     return 0
 
 
-def _suites(spec: str) -> list:
-    if spec == "all":
-        return [_suite(name) for name in registry.names("suites") if name != "smoke"]
-    return [_suite(name) for name in spec.split(",")]
+def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
+    """The suites to run and, for `all`, what is left out and why: installed suites whose simulator
+    is missing, and the paper's benchmarks no suite of this installation covers."""
+    from harness.report.paper import BENCHMARK_OF_SUITE
+
+    if spec != "all":
+        return [_suite(name) for name in spec.split(",")], []
+    suites, skipped, installed = [], [], set()
+    for name in (n for n in registry.names("suites") if n != "smoke"):
+        installed.add(BENCHMARK_OF_SUITE.get(name))
+        try:
+            suite = _suite(name)
+        except HarnessError as exc:
+            skipped.append((f"suite {name}", str(exc)))
+            continue
+        reason = suite.unavailable()
+        if reason:
+            skipped.append((f"suite {name} ({len(suite.paper_tasks)} tasks)", reason))
+        else:
+            suites.append(suite)
+    for benchmark in sorted(set(BENCHMARK_OF_SUITE.values()) - installed):
+        skipped.append((f"benchmark {benchmark}", "no suite for it is installed (not yet built here)"))
+    return suites, skipped
 
 
 def _policies(spec: str) -> list[str]:
@@ -217,12 +237,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from harness.budgets import resolve, with_options
-    from harness.jobs.runner import run_one
+    from harness.budgets import budget_resources, resolve, with_options
+    from harness.jobs import backends, grid
     from harness.policy_factory import policy_config
     from harness.report.write import write_report
 
-    suites = _suites(args.suite)
+    suites, skipped = _suites(args.suite)
     policies = _policies(args.policies)
     options = _options(args, policies)
     seeds = _seeds(args)
@@ -230,31 +250,38 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.budget is None:
         print(f"budget: {budget} (default; --budget paper for the paper's settings, a GPU/cluster job)")
     # Every config is resolved before any work, so a bad budget fails at once.
-    plan = [(suite, task, config, seed) for suite in suites
+    jobs = [grid.TrainJob(suite, task, config, seed) for suite in suites
             for task in (suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks)
             for policy in policies
             for config in [_configured(with_options(resolve(budget, suite.name, policy, suite.group_of(task)),
                                                     options), suite, args)]
             for seed in seeds]
-    for config in {c.hash(): c for _, _, c, _ in plan}.values():
+    for config in {job.config.hash(): job.config for job in jobs}.values():
         policy_config(config)  # a bad policy option fails here, before any work
+    resources = budget_resources(budget)
+    backend = backends.make_backend(args.backend, args.address, args.ray_cpus)
+    plan = grid.Grid(jobs, skipped)
+    out, data = Path(args.out), Path(args.data)
+    print(f"{len(jobs)} runs: suites {','.join(s.name for s in suites) or '(none)'}; policies {','.join(policies)}; "
+          f"seeds {seeds}; budget {budget}; backend {backend.name}; results in {out}")
+    if args.dry_run:
+        print("\n".join(grid.describe(plan, out, data, resources.train.gpus)))
+        return 0
     resolve_device(args.device)
     _run_locations(args)
-    print(f"{len(plan)} runs: suites {','.join(s.name for s in suites)}; policies {','.join(policies)}; "
-          f"seeds {seeds}; budget {budget}; results in {args.out}")
-    failures = 0
-    for suite, task, config, seed in plan:
-        try:
-            run_one(suite, task, config, seed, Path(args.out), Path(args.data), progress=not args.quiet,
-                    logger=args.logger, restart=args.restart, verify=args.verify, device=args.device)
-        except HarnessError as exc:
-            if not args.keep_going:
-                raise
-            failures += 1
-            print(f"error: {exc}", file=sys.stderr)
-    write_report(Path(args.out), Path(args.out) / "report")
-    if failures:
-        raise HarnessError(f"{failures} of {len(plan)} runs failed; see the errors above and their run.json")
+    for what, why in skipped:
+        print(f"skipped: {what}: {why}")
+    settings = backends.JobSettings(out, data, device=args.device, logger=args.logger, restart=args.restart,
+                                    verify=args.verify)
+    outcomes = backend.run(plan, settings, resources, progress=not args.quiet)
+    if any(status == "done" for status in outcomes.values()) or (out / "report").exists():
+        write_report(out, out / "report")
+    lines = grid.summary(plan, outcomes, out)
+    print("\n".join(lines))
+    failed = sum(status == "failed" for status in outcomes.values())
+    if failed:
+        raise HarnessError(f"{failed} of {len(jobs)} runs failed; their errors and tracebacks are in the run.json "
+                           "files listed above")
     return 0
 
 
@@ -377,7 +404,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of training seeds (paper: 3)")
     p.add_argument("--first-seed", type=_count(0, seeding.MAX_SEED), default=0)
     p.add_argument("--budget", help="smoke | cpu | paper | a .yaml (default: smoke for --suite smoke, else cpu)")
-    p.add_argument("--keep-going", action="store_true", help="continue after a failed run (prints each error)")
+    p.add_argument("--backend", choices=BACKEND_NAMES, default="local",
+                   help="local: one run after another in this process (default); ray: a local Ray, or the "
+                        "cluster at --address / RAY_ADDRESS")
+    p.add_argument("--address", help="a Ray cluster to join (with --backend ray), e.g. ray://head:10001")
+    p.add_argument("--ray-cpus", type=_count(1, 4096), default=None,
+                   help="CPUs of the local Ray that --backend ray starts (default: all of this machine's)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the plan (jobs done, to resume, new; skipped entries; cost per job) and stop")
     _add_run_location(p)
     p.set_defaults(func=cmd_run)
 

@@ -101,6 +101,8 @@ class RunRecord:
     success_final: float | None = None
     success_untrained: float | None = None
     evaluations: list[Evaluation] = field(default_factory=list)
+    # The epoch each later session resumed from its checkpoint at (after a kill, a retry, Ctrl-C).
+    resumed_at_epochs: list[int] = field(default_factory=list)
     parameters: int | None = None
     timings: RunTimings | None = None
     weights: str | None = None

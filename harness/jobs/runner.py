@@ -154,6 +154,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
                            dataset.attrs.get("expert_success_rate"), verified),
         suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
         **provenance.environment(), started=previous.started if previous else now(),
+        resumed_at_epochs=list(previous.resumed_at_epochs) if previous else [],
         device=str(device), device_name=device_name(device), precision=config.train.precision)
     run_dir.write_record(record)
     evaluator = None
@@ -179,6 +180,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
                           logger=open_logger(logger, run_dir, str(run_dir.path), config.to_dict()),
                           config_hash=config_hash, device=device)
         state = trainer.fit()
+        if trainer.resumed_at_epoch is not None:
+            record.resumed_at_epochs.append(trainer.resumed_at_epoch)
         # CPU tensors: the weights load on any machine, with or without the device they trained on.
         final_state = {key: value.detach().cpu() for key, value in trainer.eval_policy().state_dict().items()}
         write_atomic(run_dir.weights, lambda tmp: torch.save(final_state, tmp))

@@ -186,6 +186,10 @@ class Suite(abc.ABC):
                  camera: str | None = None) -> SuiteEnv:
         """Build the env for one task (imports the simulator here, not at module import)."""
 
+    def unavailable(self) -> str | None:
+        """Why this suite cannot run here (its simulator or assets missing), or None."""
+        return None
+
     @abc.abstractmethod
     def versions(self) -> dict[str, str]:
         """Simulator package versions, recorded in every dataset and result."""

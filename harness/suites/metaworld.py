@@ -170,6 +170,13 @@ class MetaWorldSuite(Suite):
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("metaworld", "mujoco", "gymnasium")}
 
+    def unavailable(self) -> str | None:
+        try:
+            import_metaworld()
+        except HarnessError as exc:
+            return str(exc)
+        return None
+
 
 class SmokeSuite(MetaWorldSuite):
     """Meta-World's easiest task, for end-to-end checks in minutes."""

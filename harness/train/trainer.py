@@ -137,6 +137,7 @@ class Trainer:
         self.logger = logger or NoLogger()
         # The run's config hash, carried by every checkpoint: resuming under another config is refused.
         self.config_hash = config_hash
+        self.resumed_at_epoch: int | None = None  # set by fit(): the epoch its checkpoint had reached
 
     def _start_phase(self, index: int) -> None:
         """A fresh optimiser and LR schedule over the phase's parameters."""
@@ -261,6 +262,7 @@ class Trainer:
 
     def fit(self) -> TrainState:
         resumed = self.load()
+        self.resumed_at_epoch = self.state.epoch if resumed else None
         done_epochs = {row["epoch"] for row in self.state.eval_history}
         with tqdm(total=self.total_steps, initial=self.state.step, desc="train", unit="step",
                   disable=not self.progress) as bar:

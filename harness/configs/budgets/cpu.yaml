@@ -53,3 +53,7 @@ defaults:
   policy_diffusion:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites: {}
+# A training job trains and runs its 2 evaluation workers: both cores of a laptop.
+resources:
+  train: {cpus: 2}
+  collect: {cpus: 1}

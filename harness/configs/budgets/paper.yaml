@@ -91,3 +91,8 @@ suites:
     train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
     diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}
     policies: {h3dp: {scales: [[1, 3], [3, 5], [5, 7], [5, 9]]}}
+# One GPU per training job (training and its 8 evaluation workers, rendering with EGL on it);
+# collection is CPU work (the scripted experts act on the simulator state).
+resources:
+  train: {cpus: 8, gpus: 1}
+  collect: {cpus: 1}

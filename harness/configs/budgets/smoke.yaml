@@ -44,3 +44,7 @@ defaults:
   policy_diffusion:
     dp3: {prediction_type: sample}
 suites: {}
+# What one job asks a grid backend for (`harness run --backend ray`): a smoke run fits one core.
+resources:
+  train: {cpus: 1}
+  collect: {cpus: 1}

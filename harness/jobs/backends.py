@@ -1,0 +1,195 @@
+"""Where the jobs of a grid execute: `local` (in this process, one after another: the embedded
+default, no server) or `ray` (a local Ray started here, or a cluster joined with --address /
+RAY_ADDRESS). Named "backends" so they are not confused with the action-chunk executors of
+harness.evaluate.executors.
+
+Both run the same job functions: a collection job per dataset first, then the training jobs, each
+writing only inside its own run directory (atomically, under its lock), so the results root may be
+a shared filesystem. A job that fails is recorded in its run directory and the others go on. On Ray
+each job asks for the CPUs/GPUs of its budget's `resources` block, and a job whose worker process
+died is retried (`max_retries`) and resumes from its own `latest` checkpoint.
+"""
+
+from __future__ import annotations
+
+import abc
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from harness.budgets import BudgetResources
+from harness.errors import HarnessError
+from harness.jobs import BACKENDS
+from harness.jobs.grid import CollectJob, Grid, TrainJob
+
+# Retries of a job whose worker died (killed, out of memory, a lost node); its run resumes from its checkpoint.
+MAX_RETRIES = 3
+# Environment the job processes need as the driver has it (headless GL, OpenMP's waiting, imports).
+FORWARDED_ENV = ("MUJOCO_GL", "MUJOCO_EGL_DEVICE_ID", "OMP_WAIT_POLICY", "PYTHONPATH", "H3DP_DINOV2_WEIGHTS",
+                 "HF_HOME", "TORCH_HOME", "WANDB_MODE")
+
+
+@dataclass(frozen=True)
+class JobSettings:
+    """What every job of one grid shares (picklable: it travels to Ray workers)."""
+
+    out_root: Path
+    data_root: Path
+    device: str = "auto"
+    logger: str = "none"
+    restart: bool = False
+    verify: bool = True
+
+
+def collect_job(job: CollectJob, settings: JobSettings) -> str:
+    """Collect (or verify) one dataset; returns its path."""
+    from harness.jobs.runner import ensure_demos
+
+    dataset, _ = ensure_demos(job.suite, job.task, job.config, settings.data_root, progress=False,
+                              verify=settings.verify)
+    return str(dataset.path)
+
+
+def train_job(job: TrainJob, settings: JobSettings, dataset: str | None = None) -> tuple[str, str]:
+    """One run; returns (status, message): done | skipped (another live process holds it) | failed.
+    `dataset` is the collection job's result (Ray passes it only so the run waits for its demos)."""
+    from harness.jobs.runner import run_one
+
+    try:
+        record = run_one(job.suite, job.task, job.config, job.seed, settings.out_root, settings.data_root,
+                         progress=False, logger=settings.logger, restart=settings.restart, verify=settings.verify,
+                         device=settings.device)
+    except HarnessError as exc:
+        return "failed", str(exc)
+    return ("skipped", "in use by another process") if record is None else ("done", "")
+
+
+class GridBackend(abc.ABC):
+    name: str
+
+    @abc.abstractmethod
+    def run(self, grid: Grid, settings: JobSettings, resources: BudgetResources,
+            progress: bool = True) -> dict[str, str]:
+        """Execute the grid; returns each training job's status by its identity."""
+
+
+class _Progress:
+    """One bar over the grid: done / running / failed / queued, with tqdm's ETA."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.bar = tqdm(total=total, desc="grid", unit="job", disable=not enabled, file=sys.stdout)
+        self.done = self.failed = 0
+        self.total = total
+
+    def update(self, running: int, finished: str | None = None, message: str = "") -> None:
+        if finished is not None:
+            self.done += finished != "failed"
+            self.failed += finished == "failed"
+            self.bar.update(1)
+            if finished == "failed":
+                self.bar.write(f"error: {message}")
+        queued = self.total - self.done - self.failed - running
+        self.bar.set_postfix(done=self.done, running=running, failed=self.failed, queued=queued)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class LocalBackend(GridBackend):
+    name = "local"
+
+    def run(self, grid, settings, resources, progress=True):
+        for job in grid.collect_jobs(settings.data_root):
+            try:
+                collect_job(job, settings)
+            except HarnessError as exc:  # its training jobs fail on it too, each recorded
+                print(f"error: {exc}", file=sys.stderr)
+        bar = _Progress(len(grid.train), progress)
+        outcomes = {}
+        try:
+            for job in grid.train:
+                bar.update(running=1)
+                status, message = train_job(job, settings)
+                outcomes[str(job.identity)] = status
+                bar.update(running=0, finished=status, message=message)
+        finally:
+            bar.close()
+        return outcomes
+
+
+class RayBackend(GridBackend):
+    name = "ray"
+
+    def __init__(self, address: str | None = None, num_cpus: int | None = None):
+        self.address = address or os.environ.get("RAY_ADDRESS")
+        self.num_cpus = num_cpus
+
+    def _start(self):
+        try:
+            import ray
+        except ImportError as exc:
+            raise HarnessError("--backend ray needs Ray: pip install -e '.[ray]'") from exc
+        env = {key: os.environ[key] for key in FORWARDED_ENV if key in os.environ}
+        try:
+            context = ray.init(address=self.address, num_cpus=None if self.address else self.num_cpus,
+                               runtime_env={"env_vars": env}, log_to_driver=False, include_dashboard=None)
+        except ConnectionError as exc:
+            raise HarnessError(f"cannot reach the Ray cluster at {self.address} ({exc})") from exc
+        url = getattr(context, "dashboard_url", None)
+        print(f"ray: {'joined ' + self.address if self.address else 'started a local Ray'} with "
+              f"{ray.cluster_resources().get('CPU', 0):g} CPUs, {ray.cluster_resources().get('GPU', 0):g} GPUs"
+              + (f"; dashboard http://{url}" if url else ""))
+        return ray
+
+    def run(self, grid, settings, resources, progress=True):
+        ray = self._start()
+        bar = None
+        pending: dict = {}
+        try:
+            def remote(fn, need):
+                return ray.remote(max_retries=MAX_RETRIES)(fn).options(num_cpus=need.cpus, num_gpus=need.gpus)
+
+            collect, train = remote(collect_job, resources.collect), remote(train_job, resources.train)
+            datasets = {job.key(settings.data_root): collect.remote(job, settings)
+                        for job in grid.collect_jobs(settings.data_root)}
+            # A training job takes its dataset's reference as an argument: Ray starts it once the demos exist.
+            pending = {train.remote(job, settings, datasets[job.collect.key(settings.data_root)]): job
+                       for job in grid.train}
+            capacity = max(1, int(ray.cluster_resources().get("CPU", 1) // max(resources.train.cpus, 1e-9)))
+            bar = _Progress(len(pending), progress)
+            outcomes = {}
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                running = min(len(pending), capacity)
+                for ref in ready:
+                    job = pending.pop(ref)
+                    try:
+                        status, message = ray.get(ref)
+                    except ray.exceptions.RayError as exc:  # its demos failed, or retries ran out
+                        status, message = "failed", f"{job.identity}: {exc.__class__.__name__}: {exc}"
+                    outcomes[str(job.identity)] = status
+                    bar.update(running=min(len(pending), capacity), finished=status, message=message)
+                if not ready:
+                    bar.update(running=running)
+            return outcomes
+        except KeyboardInterrupt:  # Ctrl-C / SIGTERM: stop the grid; finished runs stay as they are
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+            ray.shutdown()
+
+
+def make_backend(name: str, address: str | None = None, num_cpus: int | None = None) -> GridBackend:
+    if name == "local":
+        if address or num_cpus:
+            raise HarnessError("--address and --ray-cpus are Ray's: use them with --backend ray")
+        return LocalBackend()
+    if name == "ray":
+        return RayBackend(address, num_cpus)
+    raise HarnessError(f"unknown backend {name!r}; known: {', '.join(BACKENDS)}")

@@ -1,0 +1,173 @@
+"""`harness run` as a job grid: (suite, task, policy or variant, seed, budget) -> jobs with stable
+keys, demo collection first (one job per dataset), then training jobs; a dry run describes it.
+
+A training job's key is its resolved-config hash and its dataset's key, so the same job has the same
+key on any machine; a collection job's key is its demo store's path under the data root. Jobs know
+nothing of the backend that runs them (harness.jobs.backends).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from harness.budgets import RunConfig
+from harness.jobs.runner import demo_path
+from harness.runs import RunDir, RunIdentity, finished_records, read_record
+from harness.suites.base import Suite
+
+# Mean frames of an expert demonstration when no demo store is cached yet (Meta-World's scripted
+# experts finish in 50-130 steps; the cost estimate of a dry run only).
+FRAMES_PER_DEMO_GUESS = 100
+
+
+@dataclass(frozen=True)
+class CollectJob:
+    suite: Suite
+    task: str
+    config: RunConfig  # image size, demo count and seed, camera: what names the store
+
+    def path(self, data_root: Path) -> Path:
+        return demo_path(data_root, self.suite, self.task, self.config)
+
+    def key(self, data_root: Path) -> str:
+        return str(self.path(data_root).relative_to(data_root))
+
+
+@dataclass(frozen=True)
+class TrainJob:
+    suite: Suite
+    task: str
+    config: RunConfig
+    seed: int
+
+    @property
+    def identity(self) -> RunIdentity:
+        return RunIdentity(self.suite.name, self.task, self.config.policy, self.config.budget, self.seed)
+
+    @property
+    def collect(self) -> CollectJob:
+        return CollectJob(self.suite, self.task, self.config)
+
+    def key(self, data_root: Path) -> str:
+        return f"{self.config.hash()}:{self.collect.key(data_root)}"
+
+
+@dataclass
+class Grid:
+    train: list[TrainJob]
+    skipped: list[tuple[str, str]] = field(default_factory=list)  # (what, why)
+
+    def collect_jobs(self, data_root: Path) -> list[CollectJob]:
+        """One per dataset, in the order the training jobs need them."""
+        unique: dict[str, CollectJob] = {}
+        for job in self.train:
+            unique.setdefault(job.collect.key(data_root), job.collect)
+        return list(unique.values())
+
+
+def job_state(job: TrainJob, out_root: Path) -> str:
+    """done | resume (an interrupted run with a checkpoint) | new | other-config."""
+    run_dir = RunDir.of(out_root, job.identity)
+    if not run_dir.record_path.exists():
+        return "new"
+    try:
+        record = read_record(run_dir.record_path)
+    except Exception:  # noqa: BLE001 - an unreadable record is reported by the run itself
+        return "new"
+    if record.config_hash != job.config.hash():
+        return "other-config"
+    if record.status == "complete":
+        return "done"
+    return "resume" if run_dir.checkpoint.exists() else "new"
+
+
+@dataclass(frozen=True)
+class CostEstimate:
+    steps: int  # optimiser steps of one run
+    seconds: float | None  # wall seconds of one run, from measured runs of the policy at the budget
+    source: str
+
+
+def estimate_costs(grid: Grid, out_root: Path, data_root: Path) -> dict[tuple[str, str], CostEstimate]:
+    """Per (policy, budget): optimiser steps from the budget (epochs x batches of the demos) and wall
+    seconds per run from this results root's finished runs of that policy and budget, if any."""
+    measured: dict[tuple[str, str], list[tuple[float, int]]] = defaultdict(list)
+    for record, _ in finished_records(out_root) if Path(out_root).exists() else []:
+        if record.timings is not None and record.timings.steps:
+            measured[(record.identity.policy, record.identity.budget)].append(
+                (record.timings.seconds_this_session, record.timings.steps))
+    estimates = {}
+    for job in grid.train:
+        key = (job.config.policy, job.config.budget)
+        if key in estimates:
+            continue
+        frames = _cached_frames(job.collect.path(data_root)) or job.config.demos * FRAMES_PER_DEMO_GUESS
+        steps = job.config.train.epochs * math.ceil(frames / job.config.train.batch_size)
+        if measured.get(key):
+            seconds_per_step = statistics.median(s / n for s, n in measured[key])
+            estimates[key] = CostEstimate(steps, steps * seconds_per_step,
+                                          f"{len(measured[key])} finished run(s) here")
+        else:
+            estimates[key] = CostEstimate(steps, None, "no finished run of this policy at this budget yet")
+    return estimates
+
+
+def _cached_frames(path: Path) -> int | None:
+    if not path.exists():
+        return None
+    from harness.data.demo_store import DemoDataset
+
+    try:
+        return DemoDataset(path).n_frames
+    except Exception:  # noqa: BLE001 - a broken store is the collection job's business
+        return None
+
+
+def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -> list[str]:
+    """The dry run's lines: job counts, states, skipped entries, cost per job and in all."""
+    states = [job_state(job, out_root) for job in grid.train]
+    collect = grid.collect_jobs(data_root)
+    to_collect = sum(not job.path(data_root).exists() for job in collect)
+    counts = {state: states.count(state) for state in ("done", "resume", "new", "other-config")}
+    lines = [f"{len(grid.train)} training jobs ({counts['done']} done, {counts['resume']} to resume, "
+             f"{counts['new']} new, {counts['other-config']} held by another config); {len(collect)} datasets "
+             f"({to_collect} to collect)"]
+    lines += [f"skipped: {what}: {why}" for what, why in grid.skipped]
+    costs = estimate_costs(grid, out_root, data_root)
+    remaining: dict[tuple[str, str], int] = defaultdict(int)
+    for job, state in zip(grid.train, states, strict=True):
+        if state != "done":
+            remaining[(job.config.policy, job.config.budget)] += 1
+    total_seconds, unknown = 0.0, []
+    for (policy, budget), cost in costs.items():
+        jobs = remaining.get((policy, budget), 0)
+        per_job = f"{cost.seconds / 3600:.2f} h" if cost.seconds is not None else "unmeasured"
+        lines.append(f"  {policy} @ {budget}: {jobs} job(s) to run, {cost.steps:,} steps each, {per_job} each "
+                     f"({cost.source})")
+        if cost.seconds is None:
+            unknown.append(policy)
+        else:
+            total_seconds += jobs * cost.seconds
+    hours = total_seconds / 3600
+    resource = f"{hours * gpus_per_job:.1f} GPU-hours" if gpus_per_job else f"{hours:.1f} hours of one machine"
+    measured = sorted(set(p for p, _ in costs) - set(unknown))
+    parts = [f"estimated: {resource} for {', '.join(measured)}"] if measured else ["estimated: no time estimate yet"]
+    if unknown:
+        parts.append(f"unmeasured: {', '.join(sorted(set(unknown)))} (one finished run of each at this budget, or "
+                     "bench/gpu_check.py's step time, gives it)")
+    lines.append("; ".join(parts))
+    return lines
+
+
+def summary(grid: Grid, outcomes: dict[str, Any], out_root: Path) -> list[str]:
+    """The final lines of a grid: how many ran, failed, were skipped, and where failed runs' logs are."""
+    failed = [job for job in grid.train if outcomes.get(str(job.identity)) == "failed"]
+    lines = [f"grid: {len(grid.train) - len(failed)} of {len(grid.train)} jobs finished, {len(failed)} failed"]
+    lines += [f"  failed: {RunDir.of(out_root, job.identity).record_path} (error and traceback inside)"
+              for job in failed]
+    return lines

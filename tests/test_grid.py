@@ -1,0 +1,127 @@
+"""The job grid end to end on the real simulator: a local Ray with 2 CPUs whose job worker is killed
+mid-training (Ray retries it; the run resumes from its checkpoint; the tables equal the local
+backend's), a grid stopped by SIGTERM and re-run (nothing finished is redone), and the dry run."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.sim
+
+SMOKE_TWO_SEEDS = ["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp", "--seeds", "2", "--quiet"]
+
+
+def harness(*argv, env_extra=None, **kwargs):
+    env = {**os.environ, "OMP_NUM_THREADS": "1", **(env_extra or {})}  # both backends: one torch thread per job
+    return subprocess.Popen([sys.executable, "-m", "harness.cli", *argv], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, **kwargs)
+
+
+def run_dir(root: Path, seed: int) -> Path:
+    return root / "smoke" / "button-press-topdown" / "dp" / "smoke" / f"seed_{seed}"
+
+
+def record(root: Path, seed: int) -> dict:
+    return json.loads((run_dir(root, seed) / "run.json").read_text())
+
+
+def wait_for(condition, seconds: float, what: str, process=None):
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        if condition():
+            return
+        if process is not None and process.poll() is not None:
+            pytest.fail(f"{what}: the process ended first:\n{process.stdout.read()}")
+        time.sleep(0.2)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """One demo cache for every grid of this module (the first grid collects it)."""
+    return tmp_path_factory.mktemp("grid") / "data"
+
+
+@pytest.fixture(scope="module")
+def local_grid(data, tmp_path_factory):
+    out = tmp_path_factory.mktemp("local") / "runs"
+    proc = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
+    output = proc.communicate(timeout=900)[0]
+    assert proc.returncode == 0, output
+    assert "grid: 2 of 2 jobs finished, 0 failed" in output
+    return out
+
+
+def test_ray_retries_a_killed_worker_and_the_run_resumes_from_its_checkpoint(data, local_grid, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "runs"
+    proc = harness(*SMOKE_TWO_SEEDS, "--backend", "ray", "--ray-cpus", "2", "--out", str(out), "--data", str(data))
+    try:
+        # Mid-training: seed 0 has a checkpoint and a few evaluations; kill the process holding its lock.
+        first = run_dir(out, 0)
+        wait_for(lambda: (first / "eval.jsonl").exists() and len((first / "eval.jsonl").read_text().splitlines()) >= 3,
+                 600, "seed 0 to reach its third evaluation", proc)
+        host, pid = (first / ".lock").read_text().split()
+        os.kill(int(pid), signal.SIGKILL)
+        output = proc.communicate(timeout=900)[0]
+        assert proc.returncode == 0, output
+        assert "grid: 2 of 2 jobs finished, 0 failed" in output
+        assert "ray: started a local Ray with 2 CPUs" in output
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    resumed = record(out, 0)
+    assert resumed["status"] == "complete" and resumed["resumed_at_epochs"], resumed["resumed_at_epochs"]
+    assert 0 < resumed["resumed_at_epochs"][0] < 10  # from its checkpoint, not from scratch
+    assert record(out, 1)["resumed_at_epochs"] == []
+    for seed in (0, 1):
+        ours, theirs = record(out, seed), record(local_grid, seed)
+        assert [e["success_rate"] for e in ours["evaluations"]] == [e["success_rate"] for e in theirs["evaluations"]]
+        losses = [json.loads(line)["loss"] for line in (run_dir(out, seed) / "train.jsonl").read_text().splitlines()]
+        local = [json.loads(line)["loss"] for line in (run_dir(local_grid, seed) / "train.jsonl").read_text()
+                 .splitlines()]
+        assert losses == pytest.approx(local, rel=1e-5)
+    for table in ("per_task_smoke.md", "summary.md", "results_long.csv"):
+        assert (out / "report" / table).read_text() == (local_grid / "report" / table).read_text(), table
+
+
+def test_sigterm_stops_the_grid_and_a_rerun_redoes_nothing_finished(data, tmp_path):
+    out = tmp_path / "runs"
+    proc = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
+    wait_for(lambda: (run_dir(out, 0) / "run.json").exists() and record(out, 0)["status"] == "complete"
+             and (run_dir(out, 1) / "run.json").exists(), 600, "seed 0 to finish and seed 1 to start", proc)
+    proc.send_signal(signal.SIGTERM)
+    output = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 143, output
+    finished = record(out, 0)
+    assert record(out, 1)["status"] == "failed" and record(out, 1)["error"].startswith("Terminated")
+    rerun = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
+    output = rerun.communicate(timeout=900)[0]
+    assert rerun.returncode == 0, output
+    assert f"skip {run_dir(out, 0)} (complete)" in output
+    assert record(out, 0) == finished  # not redone, not even rewritten
+    assert record(out, 1)["status"] == "complete"
+
+
+def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tmp_path):
+    copy = tmp_path / "runs"
+    shutil.copytree(local_grid, copy)
+    proc = harness(*SMOKE_TWO_SEEDS, "--seeds", "3", "--out", str(copy), "--data", str(data), "--dry-run")
+    output = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 0, output
+    assert "3 training jobs (2 done, 0 to resume, 1 new, 0 held by another config); 1 datasets (0 to collect)" in output
+    assert "dp @ smoke: 1 job(s) to run" in output and "2 finished run(s) here" in output
+    assert not run_dir(copy, 2).exists()
+    proc = harness("run", "--suite", "all", "--seeds", "3", "--budget", "paper", "--out", str(tmp_path / "none"),
+                   "--dry-run")
+    output = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 0 and "63 training jobs" in output, output
+    assert "skipped: benchmark ManiSkill: no suite for it is installed" in output
+    assert not (tmp_path / "none").exists()
