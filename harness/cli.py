@@ -274,14 +274,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = backends.JobSettings(out, data, device=args.device, logger=args.logger, restart=args.restart,
                                     verify=args.verify)
     outcomes = backend.run(plan, settings, resources, progress=not args.quiet)
-    if any(status == "done" for status in outcomes.values()) or (out / "report").exists():
+    if any(status == "done" for status, _ in outcomes.values()) or (out / "report").exists():
         write_report(out, out / "report")
-    lines = grid.summary(plan, outcomes, out)
-    print("\n".join(lines))
-    failed = sum(status == "failed" for status in outcomes.values())
+    print("\n".join(grid.summary(plan, outcomes, out)))
+    failed = [message for status, message in outcomes.values() if status == "failed"]
     if failed:
-        raise HarnessError(f"{failed} of {len(jobs)} runs failed; their errors and tracebacks are in the run.json "
-                           "files listed above")
+        raise HarnessError(f"{len(failed)} of {len(jobs)} runs failed (first: {failed[0]}); their errors and "
+                           "tracebacks are in the run.json files listed above")
     return 0
 
 

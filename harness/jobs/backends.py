@@ -72,8 +72,8 @@ class GridBackend(abc.ABC):
 
     @abc.abstractmethod
     def run(self, grid: Grid, settings: JobSettings, resources: BudgetResources,
-            progress: bool = True) -> dict[str, str]:
-        """Execute the grid; returns each training job's status by its identity."""
+            progress: bool = True) -> dict[str, tuple[str, str]]:
+        """Execute the grid; returns each training job's (status, message) by its identity."""
 
 
 class _Progress:
@@ -90,7 +90,7 @@ class _Progress:
             self.failed += finished == "failed"
             self.bar.update(1)
             if finished == "failed":
-                self.bar.write(f"error: {message}")
+                self.bar.write(f"failed: {message}")
         queued = self.total - self.done - self.failed - running
         self.bar.set_postfix(done=self.done, running=running, failed=self.failed, queued=queued)
 
@@ -113,7 +113,7 @@ class LocalBackend(GridBackend):
             for job in grid.train:
                 bar.update(running=1)
                 status, message = train_job(job, settings)
-                outcomes[str(job.identity)] = status
+                outcomes[str(job.identity)] = (status, message)
                 bar.update(running=0, finished=status, message=message)
         finally:
             bar.close()
@@ -170,7 +170,7 @@ class RayBackend(GridBackend):
                         status, message = ray.get(ref)
                     except ray.exceptions.RayError as exc:  # its demos failed, or retries ran out
                         status, message = "failed", f"{job.identity}: {exc.__class__.__name__}: {exc}"
-                    outcomes[str(job.identity)] = status
+                    outcomes[str(job.identity)] = (status, message)
                     bar.update(running=min(len(pending), capacity), finished=status, message=message)
                 if not ready:
                     bar.update(running=running)
