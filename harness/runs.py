@@ -115,9 +115,9 @@ class RunRecord:
 
     def to_json(self) -> dict[str, Any]:
         """The flat JSON form of run.json (identity fields at the top level)."""
-        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "identity"}
-        values["config"] = self.config.to_dict()
-        return {**dataclasses.asdict(self.identity), **json.loads(json.dumps(_plain(values)))}
+        values = dataclasses.asdict(self)
+        identity = values.pop("identity")
+        return json.loads(json.dumps({**identity, **values, "config": self.config.to_dict()}))
 
     @classmethod
     def from_json(cls, values: Any, where: str) -> RunRecord:
@@ -139,16 +139,6 @@ class RunRecord:
         if record.status not in STATUSES:
             raise HarnessError(f"{where}: status {record.status!r} is not one of {', '.join(STATUSES)}")
         return record
-
-
-def _plain(value: Any) -> Any:
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
 
 
 class RunDir:
