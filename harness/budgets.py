@@ -48,6 +48,9 @@ class WindowSpec:
         """A budget's `horizons: {obs, action, pred}` block."""
         if not isinstance(horizons, dict) or set(horizons) != {"obs", "action", "pred"}:
             raise HarnessError(f"{where}: horizons needs exactly obs, action and pred")
+        for key, value in horizons.items():
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise HarnessError(f"{where}: horizons.{key} should be int, got {type(value).__name__} {value!r}")
         return cls(horizons["obs"], horizons["action"], horizons["pred"])
 
     def to_budget(self) -> dict[str, int]:
@@ -149,6 +152,11 @@ class RunConfig:
     @classmethod
     def from_dict(cls, values: dict[str, Any], where: str = "run config") -> RunConfig:
         """The inverse of `to_dict` (a run record's `config`)."""
+        if not isinstance(values, dict):
+            raise HarnessError(f"{where}: expected a mapping, got {type(values).__name__}")
+        missing = [key for key in ("train", "eval", "horizons") if key not in values]
+        if missing:
+            raise HarnessError(f"{where}: missing key(s) {', '.join(missing)}")
         values = {**values, "train": from_mapping(TrainConfig, values["train"], f"{where}: train"),
                   "eval": from_mapping(EvalConfig, values["eval"], f"{where}: eval"),
                   "horizons": WindowSpec.from_budget(values["horizons"], f"{where}: horizons")}
@@ -170,6 +178,15 @@ def _positive(config, **values: float) -> None:
     for key, value in values.items():
         if not value > 0:
             raise ValueError(f"{key} must be positive, got {value}")
+
+
+def _mapping(value: Any, where: str) -> dict[str, Any]:
+    """A budget section: a mapping (an absent or empty one is {}), else one error naming it."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise HarnessError(f"{where} must be a mapping, got {type(value).__name__} {value!r}")
+    return value
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -207,6 +224,11 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
     unknown = sorted(set(raw) - {"name", "description", "defaults", "suites", "resources"})
     if unknown:
         raise HarnessError(f"{source}: unknown top-level key(s) {', '.join(unknown)}")
+    raw["defaults"] = _mapping(raw["defaults"], f"{source}: defaults")
+    for suite, block in _mapping(raw.get("suites"), f"{source}: suites").items():
+        for group, values in _mapping(_mapping(block, f"{source}: suites.{suite}").get("groups"),
+                                      f"{source}: suites.{suite}.groups").items():
+            _mapping(values, f"{source}: suites.{suite}.groups.{group}")
     raw["_source"] = source
     return raw
 
@@ -261,20 +283,23 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
     merged = _merge(_merge(raw["defaults"], suite_block), group_block)
     variant = variants().get(policy)
     base = variant["policy"] if variant else policy
+    for section in ("train", "eval", "diffusion", "horizons"):
+        _mapping(merged.get(section), f"{source}: {section}")
     # Per-policy diffusion settings (e.g. DP3's sample prediction), keyed by the base policy.
-    policy_diffusion = (merged.pop("policy_diffusion", None) or {}).get(base)
+    policy_diffusion = _policy_block(merged.pop("policy_diffusion", None), base, f"{source}: policy_diffusion")
     if policy_diffusion:
         merged["diffusion"] = {**merged["diffusion"], **policy_diffusion}
     # Per-policy training settings (e.g. CARP's phases), keyed by the base policy too.
-    policy_train = (merged.pop("policy_train", None) or {}).get(base)
+    policy_train = _policy_block(merged.pop("policy_train", None), base, f"{source}: policy_train")
     if policy_train:
         merged["train"] = {**merged["train"], **policy_train}
         if policy_train.get("phases"):
             merged["train"]["epochs"] = sum(int(p["epochs"]) for p in policy_train["phases"])
-    budget_policies = merged.pop("policies", None) or {}
-    policy_options = budget_policies.get(policy, {})
+    budget_policies = merged.pop("policies", None)
+    policy_options = _policy_block(budget_policies, policy, f"{source}: policies")
     if variant is not None:
-        policy_options = {**budget_policies.get(variant["policy"], {}), **variant.get("options", {})}
+        policy_options = {**_policy_block(budget_policies, variant["policy"], f"{source}: policies"),
+                          **variant.get("options", {})}
     try:
         train = from_mapping(TrainConfig, merged.pop("train"), f"{source}: train")
         evaluation = from_mapping(EvalConfig, merged.pop("eval"), f"{source}: eval")
@@ -286,6 +311,11 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
         raise HarnessError(f"{source}: missing section {exc}") from exc
     except TypeError as exc:
         raise HarnessError(f"{source}: {exc}") from exc
+
+
+def _policy_block(section: Any, policy: str, where: str) -> dict[str, Any]:
+    """One policy's entry of a per-policy section (policies, policy_train, policy_diffusion)."""
+    return _mapping(_mapping(section, where).get(policy), f"{where}.{policy}")
 
 
 def native_image_size(suite: str) -> tuple[int, int]:

@@ -62,6 +62,12 @@ def test_bad_numbers_are_one_error_line_before_any_work(tmp_path, capsys, monkey
     (("    epochs: 10 ", "    epochs: ten "), "train: epochs should be int, got str 'ten'"),
     (("    lr: 3.0e-4", "    lr: 1e-4"), "train: lr should be float, got str '1e-4'"),  # YAML 1.1 reads 1e-4 as text
     (("name: smoke", "name: ../../../../escaped"), "cannot name a folder"),
+    (("suites: {}", "suites: x"), "suites must be a mapping, got str 'x'"),
+    (("  policies:\n", "  policies: x\n  was_policies:\n"), "policies must be a mapping, got str 'x'"),
+    (("  policy_train:\n", "  policy_train: x\n  was_policy_train:\n"), "policy_train must be a mapping"),
+    (("  policy_diffusion:\n", "  policy_diffusion: x\n  was_policy_diffusion:\n"), "policy_diffusion must be a"),
+    (("{obs: 2,", "{obs: two,"), "horizons.obs should be int, got str 'two'"),
+    (("defaults:\n", "defaults: null\nwas_defaults:\n"), "unknown top-level key(s) was_defaults"),
 ])
 def test_bad_budget_values_name_the_key_and_the_file(tmp_path, capsys, monkeypatch, edit, message):
     budget = tmp_path / "budget.yaml"
@@ -170,6 +176,15 @@ def test_corrupted_store_is_one_clear_error_before_training(tmp_path, corruption
         group.attrs["content_hash"] = "f" * 64
     with pytest.raises(HarnessError, match=f"dataset {path} is corrupt"):
         ensure_demos(suite, "reach", config, tmp_path, progress=False)
+    if corruption == "truncated chunk":  # the failed read leaves no pending zarr reads behind
+        import asyncio
+
+        from zarr.core.sync import sync
+
+        async def pending():
+            return [t for t in asyncio.all_tasks() if t is not asyncio.current_task() and not t.done()]
+
+        assert sync(pending()) == []
     dataset, verified = ensure_demos(suite, "reach", config, tmp_path, progress=False, verify=False) \
         if corruption != "truncated chunk" else (None, False)
     assert not verified  # --no-verify is recorded as such
@@ -299,6 +314,11 @@ def test_broken_run_records_and_weights_are_one_error_line(tmp_path, capsys):
         run_dir.record_path.write_text(json.dumps(broken))
         rc, err = cli(capsys, "eval", "--run", str(run_dir.path))
         assert rc == 2 and len(err) == 1 and str(run_dir.record_path) in err[0], err
+    for config_value in (None, "s", [], {}, {**record.to_json()["config"], "horizons": {"obs": "two", "action": 2,
+                                                                                       "pred": 4}}):
+        run_dir.record_path.write_text(json.dumps({**record.to_json(), "config": config_value}))
+        rc, err = cli(capsys, "eval", "--run", str(run_dir.path))
+        assert rc == 2 and len(err) == 1 and "config" in err[0] and str(run_dir.record_path) in err[0], err
     run_dir.record_path.write_bytes(b"\xff\xfe")
     rc, err = cli(capsys, "report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "report"))
     assert rc == 2 and err == [f"error: no completed runs under {tmp_path / 'runs'}; train some with `harness run`"]

@@ -253,6 +253,7 @@ class DemoDataset:
         try:
             return np.asarray(self.arrays[key][start:stop])
         except Exception as exc:
+            _finish_pending_reads()
             raise HarnessError(f"dataset {self.path} is corrupt: cannot read data/{key} "
                                f"[{start}:{stop}] ({exc.__class__.__name__})") from exc
 
@@ -278,3 +279,18 @@ class DemoDataset:
             raise HarnessError(f"dataset {self.path} is corrupt: content hash {digest[:12]}… "
                                f"does not match the recorded {self.content_hash[:12]}…")
         return digest
+
+
+def _finish_pending_reads() -> None:
+    """After a failed read, let zarr's I/O loop finish the sibling chunk reads the failure left
+    running: the process then exits with its one error line, not with hundreds of asyncio
+    "Task was destroyed but it is pending!" lines at interpreter shutdown."""
+    import asyncio
+
+    from zarr.core.sync import sync
+
+    async def drain():
+        others = [task for task in asyncio.all_tasks() if task is not asyncio.current_task()]
+        await asyncio.gather(*others, return_exceptions=True)
+
+    sync(drain())
