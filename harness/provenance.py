@@ -27,6 +27,23 @@ def code_sha() -> str:
     return f"{sha}-dirty" if dirty else sha
 
 
+@functools.lru_cache(maxsize=256)
+def changed_since(sha: str, paths: tuple[str, ...]) -> bool | None:
+    """Whether any of `paths` (relative to the repository root) differ between commit `sha` and
+    this checkout's HEAD; None when git cannot tell (no git, no such commit, code outside git)."""
+    commit = sha.removesuffix("-dirty")
+    if not paths or commit == "unknown":
+        return None
+    try:
+        subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=REPO_ROOT, capture_output=True,
+                       check=True, timeout=10)
+        diff = subprocess.run(["git", "diff", "--quiet", commit, "HEAD", "--", *paths], cwd=REPO_ROOT,
+                              capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {0: False, 1: True}.get(diff.returncode)
+
+
 def package_versions(names: tuple[str, ...] = CORE_PACKAGES) -> dict[str, str]:
     found = {}
     for name in names:

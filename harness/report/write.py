@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from harness import provenance
 from harness.atomic import write_atomic, write_text_atomic
 from harness.errors import HarnessError
 from harness.evaluate.metrics import across_seeds, paper_average
 from harness.provenance import REPO_ROOT
-from harness.report import paper, tables
+from harness.report import intervals, paper, tables
 from harness.report.markdown import to_markdown
 from harness.report.tables import METHOD_NAMES, RowKey, format_cell, ordered, row_label, row_source, with_paper_delta
 from harness.runs import finished_records
@@ -32,7 +33,8 @@ from harness.runs import finished_records
 TABLE_NAMES = ("summary", "per_task", "expert", *tables.COMPARISONS, "inference_speed")
 PROTOCOL = ("Success rates in \\%; per training seed {k} of its evaluation success rates over training "
             "(Section 4.1.1's top-k protocol), {episodes} evaluation episodes of at most {cap} steps each, "
-            "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; --- = no run.")
+            "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; a row marked "
+            "(older code SHA) ran on a commit whose policy files differ from the current ones; --- = no run.")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -49,6 +51,19 @@ def provenance_note(policy_provenance: dict) -> str:
     return "random init" if policy_provenance.get("encoder_weights") == "random" else ""
 
 
+def code_note(record) -> str:
+    """`older code <sha>` for a run whose policy files (its folder, the shared parts) have changed
+    since the commit that trained it: its row stands apart from runs of the current code."""
+    from harness.policy_factory import policy_source_paths
+
+    changed = provenance.changed_since(record.code_sha, tuple(policy_source_paths(record.identity.policy)))
+    return f"older code {record.code_sha[:7]}" if changed else ""
+
+
+def run_note(record) -> str:
+    return ", ".join(n for n in (provenance_note(record.policy_provenance), code_note(record)) if n)
+
+
 def load_runs(runs_root: Path) -> pd.DataFrame:
     rows = []
     for record, path in finished_records(runs_root):
@@ -57,7 +72,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
                      "success": 100 * record.success_top_k, "top_k": record.top_k,
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
-                     "evaluations": record.evaluations, "note": provenance_note(record.policy_provenance),
+                     "evaluations": record.evaluations, "note": run_note(record),
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or record.suite_config["max_episode_steps"],
                      "path": str(path)})
@@ -120,6 +135,16 @@ def _styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label:
 def labelled(table: pd.DataFrame) -> pd.DataFrame:
     """The table with its rows' labels as a `method` column (Markdown, CSV, console)."""
     return table.set_axis([row_label(row) for row in table.index], axis=0).rename_axis("method").reset_index()
+
+
+def console_view(cells: pd.DataFrame, means: pd.DataFrame) -> pd.DataFrame:
+    """A table as the console shows it: only the columns some row of ours fills, and the rows with
+    a number in them (the LaTeX and Markdown files keep the paper's shape)."""
+    means = means.reindex(index=cells.index, columns=cells.columns)
+    ours = [row_source(row) == "ours" for row in cells.index]
+    columns = [c for c in cells.columns if means.loc[ours, c].notna().any()]
+    rows = means[columns].notna().any(axis=1) if columns else pd.Series(False, index=cells.index)
+    return cells.loc[rows, columns]
 
 
 def per_task_table(long: pd.DataFrame, suite: str) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -274,7 +299,10 @@ class _Writer:
 
 
 def write_report(runs_root: Path, out: Path, table_names: list[str] | None = None,
-                 compare_paper: bool = False) -> pd.DataFrame:
+                 compare_paper: bool = False, ci: bool = False) -> pd.DataFrame:
+    """Every table asked for; `ci` adds rliable's 95% intervals to our per-task cells, an
+    `intervals_<suite>` table (mean and IQM with intervals) and the probability-of-improvement
+    figure (harness.report.intervals)."""
     names = list(table_names or TABLE_NAMES)
     unknown = sorted(set(names) - set(TABLE_NAMES))
     if unknown:
@@ -303,13 +331,18 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
                      "means $\\pm$ their sample std (ddof 1) across groups, over the tasks all our methods were "
                      "run on (--- for a row without all of them; no std with one group); the capitalised columns "
                      "are the paper's Table 1 as printed (all its tasks). " + protocol)
-        print(to_markdown(labelled(cells)))
+        print(to_markdown(labelled(console_view(cells, means))))
+    task_intervals = intervals.task_intervals(runs, _method_of) if ci and not runs.empty else {}
     if "per_task" in names:
         for suite in suites:
             cells, means = per_task_table(long, suite)
+            cells = intervals.with_intervals(cells, task_intervals)
             writer.table(f"per_task_{suite}", cells, means, f"Success per task on {suite} (the appendix's "
                          "per-task table). " + protocol)
             written.append(learning_curves(runs, suite, out))
+    if ci:
+        for suite in suites:
+            written += _write_intervals(writer, runs, suite, out, protocol)
     if "expert" in names:
         csvs = _expert_csvs(runs_root)
         if csvs:
@@ -337,6 +370,28 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     written += [out / f"{name}.tex" for name, _, _ in writer.written] + [out / "tables.tex", out / "tables.md"]
     print("wrote " + ", ".join(str(p) for p in written))
     return long
+
+
+def _method_of(key: tuple[str, str, str]) -> RowKey:
+    return method_key(*key)
+
+
+def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path, protocol: str) -> list[Path]:
+    """`--ci`: the suite's aggregate table with intervals (methods, not ablation variants, over the
+    tasks they all ran) and its probability-of-improvement figure."""
+    from harness.budgets import variants
+
+    methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
+    matrices, tasks = intervals.score_matrices(methods, _method_of)
+    if not matrices:
+        return []
+    cells, means = intervals.aggregate_table(matrices, tasks)
+    writer.table(f"intervals_{suite}", cells, means, f"Our methods on {suite} over the {len(tasks)} task(s) all of "
+                 "them ran: mean and interquartile mean (IQM) of the per-seed, per-task success with 95\\% "
+                 "stratified-bootstrap intervals (rliable; seeds resampled within each task; n=1: one seed, no "
+                 "interval). " + protocol, paper_delta=False)
+    figure = intervals.improvement_figure(matrices, suite, out)
+    return [figure] if figure else []
 
 
 def _empty_ours() -> pd.DataFrame:
