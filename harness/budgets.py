@@ -24,7 +24,7 @@ from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping
 from harness.seeding import MAX_SEED
 
-BUDGET_NAMES = ("smoke", "cpu", "paper")
+BUDGET_NAMES = ("smoke", "quick", "cpu", "paper")
 
 
 @dataclass(frozen=True)
@@ -110,9 +110,18 @@ class EvalConfig:
     workers: int
     max_episode_steps: int | None  # None: the suite's protocol cap; a budget may lower it
     videos: int
+    # k of the per-seed top-k metric; None: the suite's protocol k (Section 4.1.1: 5 on Meta-World).
+    # A budget that evaluates too rarely for the protocol's k names a smaller one, never a larger.
+    top_k: int | None = None
+
+    # Settings added after runs were recorded: left out of the JSON form (and so of the config hash)
+    # while at their default, so every earlier record keeps its hash.
+    OMITTED_AT_DEFAULT = ("top_k",)
 
     def __post_init__(self):
         _at_least(self, episodes=1, workers=1, videos=0)
+        if self.top_k is not None:
+            _at_least(self, top_k=1)
         if self.max_episode_steps is not None:
             _at_least(self, max_episode_steps=1)
 
@@ -144,7 +153,11 @@ class RunConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form; horizons as the budget writes them, so config hashes stay comparable."""
-        return json.loads(json.dumps({**dataclasses.asdict(self), "horizons": self.horizons.to_budget()}))
+        values = json.loads(json.dumps({**dataclasses.asdict(self), "horizons": self.horizons.to_budget()}))
+        for key in EvalConfig.OMITTED_AT_DEFAULT:
+            if values["eval"][key] is None:
+                del values["eval"][key]
+        return values
 
     def hash(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]

@@ -8,6 +8,7 @@ import json
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 from harness import registry, seeding
@@ -15,6 +16,7 @@ from harness.atomic import ensure_output_dir
 from harness.devices import DEVICE_CHOICES, PRECISIONS, check_device_spec, resolve_device
 from harness.errors import HarnessError
 from harness.jobs import BACKENDS as BACKEND_NAMES
+from harness.suites.base import DEFAULT_BUDGET, TABLE1_POLICIES
 from harness.train.loggers import LOGGERS
 
 
@@ -176,6 +178,20 @@ def _policies(spec: str) -> list[str]:
     return names
 
 
+def _run_defaults(suites: list) -> tuple[str, list[str]]:
+    """The budget and policies `harness run` uses without --budget / --policies: the suite's own
+    (the smoke suite: H3DP vs DP at the `quick` budget) when every suite run agrees, else the
+    paper's Table 1 methods at the `cpu` budget."""
+    budgets = {s.config.default_budget for s in suites}
+    policies = {tuple(s.config.default_policies) for s in suites}
+    budget = budgets.pop() if len(budgets) == 1 else DEFAULT_BUDGET
+    return budget, list(policies.pop() if len(policies) == 1 else TABLE1_POLICIES)
+
+
+def _default_policies_phrase(policies: list[str]) -> str:
+    return "the paper's Table 1 methods" if tuple(policies) == TABLE1_POLICIES else "the suite's comparison"
+
+
 def _seeds(args: argparse.Namespace) -> list[int]:
     last = args.first_seed + args.seeds - 1
     if last > seeding.MAX_SEED:
@@ -240,13 +256,20 @@ def cmd_run(args: argparse.Namespace) -> int:
     from harness.budgets import budget_resources, resolve, with_options
     from harness.jobs import backends, grid
     from harness.policy_factory import policy_config
+    from harness.report.console import ran_table, where_lines
     from harness.report.write import write_report
+    from harness.runs import RunDir
 
+    started = time.perf_counter()
     suites, skipped = _suites(args.suite)
-    policies = _policies(args.policies)
+    default_budget, default_policies = _run_defaults(suites)
+    policies = _policies(args.policies or ",".join(default_policies))
+    if args.policies is None:
+        print(f"policies: {','.join(policies)} (default: {_default_policies_phrase(default_policies)}; "
+              "--policies to choose)")
     options = _options(args, policies)
     seeds = _seeds(args)
-    budget = args.budget or ("smoke" if args.suite == "smoke" else "cpu")
+    budget = args.budget or default_budget
     if args.budget is None:
         print(f"budget: {budget} (default; --budget paper for the paper's settings, a GPU/cluster job)")
     # Every config is resolved before any work, so a bad budget fails at once.
@@ -274,9 +297,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     settings = backends.JobSettings(out, data, device=args.device, logger=args.logger, restart=args.restart,
                                     verify=args.verify)
     outcomes = backend.run(plan, settings, resources, progress=not args.quiet)
-    if any(status == "done" for status, _ in outcomes.values()) or (out / "report").exists():
-        write_report(out, out / "report")
+    report_dir = out / "report"
+    if any(status == "done" for status, _ in outcomes.values()) or report_dir.exists():
+        write_report(out, report_dir)
     print("\n".join(grid.summary(plan, outcomes, out)))
+    finished = [record for job in plan.train for record in [RunDir.of(out, job.identity).record()]
+                if record is not None and record.finished_ok]
+    if finished:
+        print(f"\nwhat ran ({(time.perf_counter() - started) / 60:.1f} min in all):")
+        print(ran_table(finished) + "\n".join(where_lines(report_dir)))
     failed = [message for status, message in outcomes.values() if status == "failed"]
     if failed:
         raise HarnessError(f"{len(failed)} of {len(jobs)} runs failed (first: {failed[0]}); their errors and "
@@ -324,7 +353,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     names = None if args.all or not args.table else [n for spec in args.table for n in spec.split(",") if n]
     ensure_output_dir(Path(args.out), "--out")
-    write_report(Path(args.runs), Path(args.out), names, compare_paper=args.compare_paper)
+    write_report(Path(args.runs), Path(args.out), names, compare_paper=args.compare_paper, ci=args.ci)
     return 0
 
 
@@ -398,11 +427,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="collect (cached), train, evaluate and report for every task/policy/seed")
     p.add_argument("--suite", required=True, help="a suite, a comma list, or 'all'")
     p.add_argument("--tasks", help="tasks or groups (default: the suite's paper tasks)")
-    p.add_argument("--policies", default="dp", help="comma list (default: dp)")
+    p.add_argument("--policies", help="comma list (default: the suite's comparison; the smoke suite's is "
+                                      "h3dp,dp, every other suite's the paper's Table 1 methods "
+                                      "h3dp,dp,dp_depth,dp3)")
     p.add_argument("--seeds", type=_count(1, MAX_SEEDS_PER_RUN), default=1,
                    help="number of training seeds (paper: 3)")
     p.add_argument("--first-seed", type=_count(0, seeding.MAX_SEED), default=0)
-    p.add_argument("--budget", help="smoke | cpu | paper | a .yaml (default: smoke for --suite smoke, else cpu)")
+    p.add_argument("--budget", help="smoke | quick | cpu | paper | a .yaml (default: the suite's; quick for "
+                                    "--suite smoke, else cpu)")
     p.add_argument("--backend", choices=BACKEND_NAMES, default="local",
                    help="local: one run after another in this process (default); ray: a local Ray, or the "
                         "cluster at --address / RAY_ADDRESS")
@@ -458,6 +490,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "dp3_segmentation, depth_layering_only, inference_speed")
     p.add_argument("--all", action="store_true", help="every table (the default)")
     p.add_argument("--compare-paper", action="store_true", help="add a column: ours minus the paper's")
+    p.add_argument("--ci", action="store_true",
+                   help="95%% intervals on our rows (rliable's stratified bootstrap), an intervals_<suite> table "
+                        "(mean, IQM) and a probability-of-improvement figure; needs the `stats` extra")
     p.set_defaults(func=cmd_report)
     return parser
 

@@ -32,7 +32,8 @@ def test_table_1_average_is_the_mean_of_group_means_with_sample_std():
 def test_every_budget_evaluates_at_least_2k_times(budget, policy):
     for suite in ["metaworld", *((load_budget(budget).get("suites") or {}).keys())]:
         config = resolve(budget, suite, policy)
-        k = top_k_for_suite(suite)
+        k = config.eval.top_k or top_k_for_suite(suite)
+        assert k <= top_k_for_suite(suite), (budget, suite, policy)  # a budget may only lower the protocol's k
         assert len(config.train.evaluation_epochs()) >= 2 * k, (budget, suite, policy)
 
 

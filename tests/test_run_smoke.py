@@ -14,7 +14,7 @@ pytestmark = pytest.mark.sim
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("smoke")
-    rc = main(["run", "--suite", "smoke", "--policies", "dp,dp_depth", "--out", str(root / "runs"),
+    rc = main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp,dp_depth", "--out", str(root / "runs"),
                "--data", str(root / "data"), "--quiet"])
     return rc, root
 
@@ -52,10 +52,31 @@ def test_rerun_skips_completed_runs(smoke_run, capsys):
     _, root = smoke_run
     record_path = root / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0" / "run.json"
     before = record_path.read_text()
-    assert main(["run", "--suite", "smoke", "--policies", "dp", "--out", str(root / "runs"),
+    assert main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp", "--out", str(root / "runs"),
                  "--data", str(root / "data"), "--quiet"]) == 0
-    assert "skip" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "skip" in out
     assert record_path.read_text() == before
+    # It ends with what ran: the run's row (method, task, seed, success, floor, time) and the files.
+    what_ran = out.split("what ran", 1)[1]
+    assert "| method | task | seed | success (%) | untrained (%) | run time (min) |" in what_ran
+    assert "| DP [ours, smoke] | button-press-topdown | 0 |" in what_ran
+    assert f"tables: {root / 'runs' / 'report' / 'tables.tex'}" in what_ran
+    assert "learning curves: " in what_ran
+
+
+def test_without_flags_run_compares_the_suites_methods_at_its_budget(capsys):
+    """`harness run --suite smoke` is the first command: H3DP vs DP at the `quick` budget; every
+    other suite runs the paper's Table 1 methods at the `cpu` budget. Both say so first."""
+    assert main(["run", "--suite", "smoke", "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "policies: h3dp,dp (default: the suite's comparison; --policies to choose)"
+    assert lines[1].startswith("budget: quick (default")
+    assert main(["run", "--suite", "metaworld", "--tasks", "reach", "--dry-run"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == ("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods; "
+                        "--policies to choose)")
+    assert lines[1].startswith("budget: cpu (default")
 
 
 def test_corrupt_dataset_is_a_clear_error_and_nothing_is_lost(smoke_run, tmp_path, capsys):
@@ -89,11 +110,11 @@ def test_carp_and_dp_dinov2_train_and_evaluate_through_harness_run(smoke_run, tm
     monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch"))
     out, data = tmp_path / "runs", str(root / "data")
     # No pretrained weights here and no explicit choice: one clear error line, exit code 2.
-    assert main(["run", "--suite", "smoke", "--policies", "dp_dinov2", "--out", str(out), "--data", data,
-                 "--quiet"]) == 2
+    assert main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp_dinov2", "--out", str(out),
+                 "--data", data, "--quiet"]) == 2
     assert "weights=random" in capsys.readouterr().err
-    assert main(["run", "--suite", "smoke", "--policies", "carp,dp_dinov2", "--option", "dp_dinov2.weights=random",
-                 "--out", str(out), "--data", data, "--quiet"]) == 0
+    assert main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "carp,dp_dinov2",
+                 "--option", "dp_dinov2.weights=random", "--out", str(out), "--data", data, "--quiet"]) == 0
     runs = out / "smoke" / "button-press-topdown"
     carp = json.loads((runs / "carp" / "smoke" / "seed_0" / "run.json").read_text())
     dino = json.loads((runs / "dp_dinov2" / "smoke" / "seed_0" / "run.json").read_text())

@@ -101,10 +101,11 @@ def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRe
     return previous
 
 
-def policy_metrics(eval_history: list[dict[str, Any]], suite: str) -> dict[str, Any]:
-    """The RunRecord's metric fields from the trainer's evaluation history."""
+def policy_metrics(eval_history: list[dict[str, Any]], suite: str, top_k: int | None = None) -> dict[str, Any]:
+    """The RunRecord's metric fields from the trainer's evaluation history; `top_k` None is the
+    suite's protocol k."""
     trained = [row for row in eval_history if row["epoch"] > 0]
-    k = top_k_for_suite(suite)
+    k = top_k or top_k_for_suite(suite)
     rates = [row["success_rate"] for row in trained]
     untrained = [row["success_rate"] for row in eval_history if row["epoch"] == 0]
     return {"top_k": k, "success_top_k": top_k_success(rates, k) if rates else None,
@@ -185,7 +186,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         # CPU tensors: the weights load on any machine, with or without the device they trained on.
         final_state = {key: value.detach().cpu() for key, value in trainer.eval_policy().state_dict().items()}
         write_atomic(run_dir.weights, lambda tmp: torch.save(final_state, tmp))
-        for key, value in policy_metrics(state.eval_history, suite.config.simulator).items():
+        for key, value in policy_metrics(state.eval_history, suite.config.simulator,
+                                                 config.eval.top_k).items():
             setattr(record, key, value)
         record.status, record.finished = "complete", now()
         record.parameters = sum(p.numel() for p in policy.parameters())

@@ -46,6 +46,12 @@ class CameraModel:
         }
 
 
+# What `harness run` trains without --budget / --policies, unless a suite says otherwise: the
+# methods of the paper's Table 1, in its order, at the laptop budget.
+TABLE1_POLICIES = ("h3dp", "dp", "dp_depth", "dp3")
+DEFAULT_BUDGET = "cpu"
+
+
 @dataclass(frozen=True)
 class SuiteConfig:
     name: str
@@ -60,6 +66,9 @@ class SuiteConfig:
     paper_groups: list[str]
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
     point_cloud: dict[str, Any] | None = None  # n_points and crop boxes per variant (harness.suites.pointcloud)
+    # What `harness run --suite <this>` trains when --budget / --policies are not given.
+    default_budget: str = DEFAULT_BUDGET
+    default_policies: list[str] = field(default_factory=lambda: list(TABLE1_POLICIES))
 
     def depth_range_for(self, camera: str | None) -> tuple[float, float]:
         """The layering depth range of a camera: its own `depth_range_m` (a camera placed

@@ -1,6 +1,10 @@
-# Meta-World's button-press-topdown alone: the end-to-end check of `harness run --suite smoke`.
+# Meta-World's button-press-topdown alone: `harness run --suite smoke`, the first command, compares
+# H3DP with DP at the `quick` budget (minutes on a laptop); `--budget smoke` is the one-minute
+# plumbing check the tests use.
 extends: metaworld
 name: smoke
 groups:
   smoke: [button-press-topdown]
 paper_groups: [smoke]
+default_budget: quick
+default_policies: [h3dp, dp]
