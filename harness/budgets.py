@@ -237,11 +237,15 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
     unknown = sorted(set(raw) - {"name", "description", "defaults", "suites", "resources"})
     if unknown:
         raise HarnessError(f"{source}: unknown top-level key(s) {', '.join(unknown)}")
+    # Sections normalised to mappings (an empty one reads {}), so resolving never meets a None.
     raw["defaults"] = _mapping(raw["defaults"], f"{source}: defaults")
-    for suite, block in _mapping(raw.get("suites"), f"{source}: suites").items():
-        for group, values in _mapping(_mapping(block, f"{source}: suites.{suite}").get("groups"),
-                                      f"{source}: suites.{suite}.groups").items():
-            _mapping(values, f"{source}: suites.{suite}.groups.{group}")
+    raw["suites"] = _mapping(raw.get("suites"), f"{source}: suites")
+    for suite, block in raw["suites"].items():
+        block = raw["suites"][suite] = dict(_mapping(block, f"{source}: suites.{suite}"))
+        if "groups" in block:
+            groups = _mapping(block["groups"], f"{source}: suites.{suite}.groups")
+            block["groups"] = {group: _mapping(values, f"{source}: suites.{suite}.groups.{group}")
+                               for group, values in groups.items()}
     raw["_source"] = source
     return raw
 

@@ -301,8 +301,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if any(status == "done" for status, _ in outcomes.values()) or report_dir.exists():
         write_report(out, report_dir)
     print("\n".join(grid.summary(plan, outcomes, out)))
+    # This command's runs, finished now or before under the same config (a record another config
+    # left behind, which a mismatch refused to touch, is not one of them).
     finished = [record for job in plan.train for record in [RunDir.of(out, job.identity).record()]
-                if record is not None and record.finished_ok]
+                if record is not None and record.finished_ok and record.config_hash == job.config.hash()]
     if finished:
         print(f"\nwhat ran ({(time.perf_counter() - started) / 60:.1f} min in all):")
         print(ran_table(finished) + "\n".join(where_lines(report_dir)))

@@ -44,17 +44,3 @@ def build_policy(config: RunConfig, context):
     except (TypeError, ValueError) as exc:
         raise HarnessError(f"policy {config.policy!r} (budget {config.budget}): {exc}") from exc
 
-
-def policy_source_paths(policy: str) -> list[str]:
-    """The files of this checkout a policy's numbers depend on, relative to the repository root:
-    its own folder and the shared policy parts. Empty for a policy from an outside package."""
-    import inspect
-    from pathlib import Path
-
-    from harness.provenance import REPO_ROOT
-
-    folder = Path(inspect.getfile(registry.get("policies", base_policy(policy)))).resolve().parent
-    if not folder.is_relative_to(REPO_ROOT):
-        return []
-    shared = [p for p in ("policies/common", "policies/base.py") if (REPO_ROOT / p).exists()]
-    return [str(folder.relative_to(REPO_ROOT)), *shared]

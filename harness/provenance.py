@@ -27,21 +27,53 @@ def code_sha() -> str:
     return f"{sha}-dirty" if dirty else sha
 
 
-@functools.lru_cache(maxsize=256)
-def changed_since(sha: str, paths: tuple[str, ...]) -> bool | None:
-    """Whether any of `paths` (relative to the repository root) differ between commit `sha` and
-    this checkout's HEAD; None when git cannot tell (no git, no such commit, code outside git)."""
-    commit = sha.removesuffix("-dirty")
-    if not paths or commit == "unknown":
+@functools.lru_cache(maxsize=64)
+def source_files(module: str) -> tuple[str, ...]:
+    """The files of this checkout that `module` runs, relative to the repository root: its own
+    file and every module of this repository it imports, transitively (read from the source, not
+    imported, so torch need not load). Empty for a module from outside the repository."""
+    import ast
+
+    def path_of(name: str) -> Path | None:
+        base = REPO_ROOT.joinpath(*name.split("."))
+        for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+            if candidate.is_file():
+                return candidate
         return None
+
+    found: set[Path] = set()
+    pending = [module]
+    while pending:
+        name = pending.pop()
+        path = path_of(name)
+        if path is None or path in found:
+            continue
+        found.add(path)
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                pending += [node.module] + [f"{node.module}.{alias.name}" for alias in node.names]
+            elif isinstance(node, ast.Import):
+                pending += [alias.name for alias in node.names]
+    return tuple(sorted(str(p.relative_to(REPO_ROOT)) for p in found if p.name != "__init__.py" or p.stat().st_size))
+
+
+@functools.lru_cache(maxsize=256)
+def code_status(sha: str, paths: tuple[str, ...]) -> str:
+    """How a result's code relates to this checkout, for the files in `paths`: "current" (they are
+    the same at commit `sha` and HEAD), "older" (they differ), "uncommitted" (it ran on a tree with
+    uncommitted changes), "unknown" (git cannot tell: no git, a commit not in this history, no files)."""
+    if sha.endswith("-dirty"):
+        return "uncommitted"
+    if not paths or sha == "unknown":
+        return "unknown"
     try:
-        subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=REPO_ROOT, capture_output=True,
+        subprocess.run(["git", "cat-file", "-e", f"{sha}^{{commit}}"], cwd=REPO_ROOT, capture_output=True,
                        check=True, timeout=10)
-        diff = subprocess.run(["git", "diff", "--quiet", commit, "HEAD", "--", *paths], cwd=REPO_ROOT,
+        diff = subprocess.run(["git", "diff", "--quiet", sha, "HEAD", "--", *paths], cwd=REPO_ROOT,
                               capture_output=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
-        return None
-    return {0: False, 1: True}.get(diff.returncode)
+        return "unknown"
+    return {0: "current", 1: "older"}.get(diff.returncode, "unknown")
 
 
 def package_versions(names: tuple[str, ...] = CORE_PACKAGES) -> dict[str, str]:

@@ -52,3 +52,9 @@ def entry_point_source(kind: str, name: str) -> str:
     if ep is None or ep.dist is None:
         return "local"
     return ep.dist.name
+
+
+def module_of(kind: str, name: str) -> str | None:
+    """The module an entry lives in, without importing it (None for an unknown name)."""
+    ep = _entry_points(kind).get(name)
+    return ep.module if ep is not None else None

@@ -122,6 +122,8 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     proc = harness("run", "--suite", "all", "--seeds", "3", "--budget", "paper", "--out", str(tmp_path / "none"),
                    "--dry-run")
     output = proc.communicate(timeout=120)[0]
-    assert proc.returncode == 0 and "63 training jobs" in output, output
+    # The headline command plans the paper's Table 1 methods: 4 policies x 21 tasks x 3 seeds.
+    assert proc.returncode == 0 and "252 training jobs" in output, output
+    assert output.startswith("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods")
     assert "skipped: benchmark ManiSkill: no suite for it is installed" in output
     assert not (tmp_path / "none").exists()

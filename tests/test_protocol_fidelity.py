@@ -50,9 +50,12 @@ def test_report_caption_says_what_was_computed():
     from harness.report.write import _top_k_phrase
     from harness.runs import Evaluation
 
-    runs = pd.DataFrame({"top_k": [5, 5], "evaluations": [[Evaluation(e, 0.5) for e in range(6)],
-                                                           [Evaluation(e, 0.5) for e in range(16)]]})
+    runs = pd.DataFrame({"top_k": [5, 5], "protocol_k": [5, 5],
+                         "evaluations": [[Evaluation(e, 0.5) for e in range(6)],
+                                         [Evaluation(e, 0.5) for e in range(16)]]})
     assert _top_k_phrase(runs) == "the mean of all 5 (k=5 needs more) / the mean of the 5 highest"
+    quick = pd.DataFrame({"top_k": [1], "protocol_k": [5], "evaluations": [[Evaluation(e, 0.5) for e in (0, 15, 20)]]})
+    assert _top_k_phrase(quick) == "the highest (k=1: the budget's, below the protocol's 5)"
 
 
 def test_meta_world_episodes_are_capped_at_the_protocols_200_steps():
@@ -62,3 +65,10 @@ def test_meta_world_episodes_are_capped_at_the_protocols_200_steps():
     for budget in ("cpu", "paper"):
         assert resolve(budget, "metaworld", "h3dp").eval.max_episode_steps is None  # the suite's cap
     assert all(v["policy"] for v in variants().values())
+
+
+@pytest.mark.parametrize("budget", BUDGET_NAMES)
+def test_no_budget_clips_gradients_as_the_official_training_loops(budget):
+    """Neither Diffusion Policy's nor 3D Diffusion Policy's training loop clips gradients."""
+    for policy in POLICIES:
+        assert resolve(budget, "metaworld", policy).train.grad_clip is None, (budget, policy)

@@ -4,6 +4,7 @@ report's marks on runs of older code. Scores here are chosen to make the statist
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -35,32 +36,40 @@ def test_intervals_cover_the_mean_and_separate_clear_winners():
                   "dp": {"a": [10, 20, 30], "b": [0, 5, 10]}})
     matrices, tasks = intervals.score_matrices(runs, _method_of)
     assert tasks == ["a", "b"] and [m.name for m in matrices] == ["H3DP", "DP"]
-    assert matrices[method_key("h3dp", "cpu")].shape == (3, 2)
+    h3dp, dp = method_key("h3dp", "cpu"), method_key("dp", "cpu")
+    assert matrices[h3dp].shape == (3, 2)
     cells, means = intervals.aggregate_table(matrices, tasks)
-    h3dp = method_key("h3dp", "cpu")
     assert means.loc[h3dp, "mean"] == pytest.approx(90.0)
     low, high = (float(x) for x in cells.loc[h3dp, "mean"].split("[")[1].rstrip("]").split(","))
     assert low <= 90.0 <= high and high - low > 0
-    per_task = intervals.task_intervals(runs, _method_of)
-    low, high = per_task[(h3dp, "a")]
-    assert 90 <= low <= 95 <= high <= 100
     # Every H3DP run beats every DP run on both tasks: P(H3DP > DP) = 1 with a degenerate interval.
-    point, interval = intervals._estimate((matrices[h3dp], matrices[method_key("dp", "cpu")]),
+    point, interval = intervals._estimate((matrices[h3dp], matrices[dp]),
                                           intervals._rliable()[1].probability_of_improvement)
     assert float(point) == 1.0 and interval.ravel().tolist() == [1.0, 1.0]
 
 
-def test_intervals_are_reproducible_and_one_seed_has_none(tmp_path):
-    runs = _runs({"h3dp": {"a": [40, 55, 70]}, "dp": {"a": [35, 50, 45]}})
+def test_intervals_are_reproducible_and_leave_the_callers_generator_alone(tmp_path):
+    """rliable 1.2 bootstraps from numpy's global generator: the report seeds it, and gives it back."""
+    rng = np.random.default_rng(1)
+    runs = _runs({"h3dp": {t: list(rng.uniform(20, 90, 5)) for t in "abc"},
+                  "dp": {t: list(rng.uniform(10, 80, 5)) for t in "abc"}})
+    np.random.seed(123)
+    expected_draw = np.random.rand()
+    np.random.seed(123)
     first = intervals.aggregate_table(*intervals.score_matrices(runs, _method_of))[0]
+    assert np.random.rand() == expected_draw
     second = intervals.aggregate_table(*intervals.score_matrices(runs, _method_of))[0]
     pd.testing.assert_frame_equal(first, second)
-    single = _runs({"h3dp": {"a": [40]}, "dp": {"a": [35]}})
-    cells, _ = intervals.aggregate_table(*intervals.score_matrices(single, _method_of))
-    assert cells.loc[method_key("dp", "cpu"), "mean"] == "35.0 (n=1)"
-    assert intervals.task_intervals(single, _method_of) == {}
     path = intervals.improvement_figure(intervals.score_matrices(runs, _method_of)[0], "metaworld", tmp_path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_one_seed_gets_no_interval_and_no_improvement_figure(tmp_path):
+    single = _runs({"h3dp": {"a": [40]}, "dp": {"a": [35]}})
+    matrices, tasks = intervals.score_matrices(single, _method_of)
+    cells, _ = intervals.aggregate_table(matrices, tasks)
+    assert cells.loc[method_key("dp", "cpu"), "mean"] == "35.0 (n=1)"
+    assert intervals.improvement_figure(matrices, "metaworld", tmp_path) is None
 
 
 def test_only_tasks_and_seeds_every_method_has_enter_the_aggregate():
@@ -74,17 +83,31 @@ def test_only_tasks_and_seeds_every_method_has_enter_the_aggregate():
 @pytest.mark.sim
 def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_code(tmp_path, capsys):
     """The committed run records regenerate a report from a clean clone; --ci adds the intervals
-    table and the figure; a record whose policy files changed since its commit is marked."""
+    table; a record whose policy source files changed since its commit is marked, not averaged in."""
+    from harness.budgets import base_policy
+    from harness.provenance import code_status, source_files
+    from harness.registry import module_of
+    from harness.runs import finished_records
+
     runs = tmp_path / "runs"
     shutil.copytree(ROOT / "results" / "runs", runs)
     assert main(["report", "--runs", str(runs), "--out", str(tmp_path / "report"), "--ci"]) == 0
     report = tmp_path / "report"
     assert (report / "intervals_metaworld.tex").exists()
-    assert (report / "probability_of_improvement_metaworld.png").exists()
     text = (report / "per_task_metaworld.md").read_text()
-    from harness.provenance import changed_since
-    from harness.runs import finished_records
-
     for record, _ in finished_records(runs):
-        if changed_since(record.code_sha, ("policies",)):
+        files = source_files(module_of("policies", base_policy(record.identity.policy)))
+        assert files and all(f.startswith("policies/") for f in files)
+        if code_status(record.code_sha, files) == "older":
             assert f"older code {record.code_sha[:7]}" in text
+
+
+def test_code_status_reads_git():
+    from harness.provenance import code_sha, code_status, source_files
+
+    files = source_files("policies.dp.modeling_dp")
+    assert "policies/common/unet1d.py" in files and "policies/common/multiscale_vq.py" not in files
+    head = code_sha()
+    assert code_status(head, files) == ("uncommitted" if head.endswith("-dirty") else "current")
+    assert code_status("0" * 40, files) == "unknown"  # not a commit of this history
+    assert code_status("abc-dirty", files) == "uncommitted"

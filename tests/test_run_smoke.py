@@ -59,7 +59,7 @@ def test_rerun_skips_completed_runs(smoke_run, capsys):
     assert record_path.read_text() == before
     # It ends with what ran: the run's row (method, task, seed, success, floor, time) and the files.
     what_ran = out.split("what ran", 1)[1]
-    assert "| method | task | seed | success (%) | untrained (%) | run time (min) |" in what_ran
+    assert "| method | task | seed | success (%) | untrained (%) | time (min, last session) |" in what_ran
     assert "| DP [ours, smoke] | button-press-topdown | 0 |" in what_ran
     assert f"tables: {root / 'runs' / 'report' / 'tables.tex'}" in what_ran
     assert "learning curves: " in what_ran

@@ -14,8 +14,8 @@ from harness import provenance, registry, seeding
 from harness.budgets import native_image_size
 from harness.data.demo_store import DemoWriter, check_output_dir
 from harness.errors import HarnessError
-from harness.suites.rollout import run_episode
 from harness.suites.base import Suite
+from harness.suites.rollout import run_episode
 
 # Every observation key the env returns is recorded: rgb, depth, proprio, state and, for suites
 # with a point-cloud spec, point_cloud_<variant>.

@@ -286,6 +286,7 @@ def _finish_pending_reads() -> None:
     running: the process then exits with its one error line, not with hundreds of asyncio
     "Task was destroyed but it is pending!" lines at interpreter shutdown."""
     import asyncio
+    import contextlib
 
     from zarr.core.sync import sync
 
@@ -293,4 +294,6 @@ def _finish_pending_reads() -> None:
         others = [task for task in asyncio.all_tasks() if task is not asyncio.current_task()]
         await asyncio.gather(*others, return_exceptions=True)
 
-    sync(drain())
+    # Best effort: whatever happens here must not replace the read's own error, raised next.
+    with contextlib.suppress(Exception):
+        sync(drain(), timeout=30)

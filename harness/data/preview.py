@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.data.demo_store import POINT_CLOUD_PREFIX, DemoDataset
 from harness.atomic import write_atomic
+from harness.data.demo_store import POINT_CLOUD_PREFIX, DemoDataset
 
 
 def write_preview(dataset: DemoDataset, out: Path, frame: int = 0) -> Path:

@@ -26,7 +26,9 @@ def ran_table(records: list[RunRecord]) -> str:
             "success (%)": f"{100 * record.success_top_k:.1f} ({top_k_phrase(record.top_k, trained)} "
                            f"of {trained} evaluations)",
             "untrained (%)": "—" if untrained is None else f"{100 * untrained:.0f}",
-            "run time (min)": "—" if record.timings is None else f"{record.timings.seconds_this_session / 60:.1f}",
+            # The session that finished it: a run resumed after an interruption counts its last part only.
+            "time (min, last session)": "—" if record.timings is None else
+            f"{record.timings.seconds_this_session / 60:.1f}",
         })
     return to_markdown(pd.DataFrame(rows))
 

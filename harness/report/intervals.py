@@ -1,12 +1,15 @@
 """`harness report --ci`: how sure our rows are, computed with rliable (Agarwal et al., "Deep RL at
-the Edge of the Statistical Precipice", NeurIPS 2021), the field's statistics library.
+the Edge of the Statistical Precipice", NeurIPS 2021), the field's statistics library, the way its
+authors use it: over (seed, task) scores of a suite, never per task from a handful of seeds (with 3
+seeds a per-task percentile bootstrap is just the seeds' min and max).
 
-Per task: a 95% percentile-bootstrap interval of the mean over training seeds. Per suite, over the
-tasks every one of our methods ran: the mean and the interquartile mean (IQM) of the (seed, task)
-scores with 95% stratified-bootstrap intervals (seeds resampled within each task), and the
-probability of improvement P(X > Y) of each pair of our methods (the Mann-Whitney statistic
-averaged over tasks) with its interval, as a figure. The paper's rows are printed numbers without
-their runs: they get no interval. A row with one seed has no interval ("n=1").
+Per suite, over the tasks every one of our methods (of the current code) ran: the mean and the
+interquartile mean (IQM) of the per-seed, per-task scores with 95% stratified-bootstrap intervals
+(seeds resampled within each task), and the probability of improvement P(X > Y) for each pair of
+our methods with at least 2 seeds each (the Mann-Whitney statistic averaged over tasks), as a
+figure. The intervals cover seed-to-seed and task variation of the per-seed metric; the episode
+noise inside each evaluation and the optimism of a top-k over evaluations are inside that metric.
+The paper's rows are printed numbers without their runs: they get no interval. One seed: "n=1".
 """
 
 from __future__ import annotations
@@ -45,11 +48,18 @@ def _estimate(scores, func, reps: int | None = None) -> tuple[np.ndarray, np.nda
     import warnings
 
     library, _ = _rliable()
-    with warnings.catch_warnings():  # arch deprecates the RandomState argument rliable 1.2 passes
-        warnings.simplefilter("ignore", FutureWarning)
-        point, interval = library.get_interval_estimates({"x": scores}, func, reps=reps or REPS,
-                                                         confidence_interval_size=CONFIDENCE,
-                                                         random_state=np.random.RandomState(SEED))
+    # rliable 1.2's stratified bootstrap draws its indices from numpy's global generator (its
+    # random_state argument reaches only arch's own): seed that, and give the caller's state back.
+    state = np.random.get_state()
+    np.random.seed(SEED)
+    try:
+        with warnings.catch_warnings():  # arch deprecates the RandomState argument rliable 1.2 passes
+            warnings.simplefilter("ignore", FutureWarning)
+            point, interval = library.get_interval_estimates({"x": scores}, func, reps=reps or REPS,
+                                                             confidence_interval_size=CONFIDENCE,
+                                                             random_state=np.random.RandomState(SEED))
+    finally:
+        np.random.set_state(state)
     return np.asarray(point["x"]), np.asarray(interval["x"])
 
 
@@ -67,29 +77,6 @@ def score_matrices(runs: pd.DataFrame, method_of) -> tuple[dict[RowKey, np.ndarr
             table = group.pivot_table(index="seed", columns="task", values="success", aggfunc="first")
             matrices[method] = table.loc[seeds, tasks].to_numpy(dtype=np.float64) / 100
     return {m: matrices[m] for m in ordered(matrices)}, tasks
-
-
-def task_intervals(runs: pd.DataFrame, method_of) -> dict[tuple[RowKey, str], tuple[float, float]]:
-    """(method, task) -> 95% interval of the mean over seeds, in percent; only with >= 2 seeds."""
-    _, metrics = _rliable()
-    found = {}
-    for (policy, budget, note, task), group in runs.groupby(["policy", "budget", "note", "task"], sort=False):
-        if len(group) < 2:
-            continue
-        scores = group.success.to_numpy(dtype=np.float64)[:, None] / 100
-        _, interval = _estimate(scores, lambda x: np.array([metrics.aggregate_mean(x)]))
-        low, high = interval[:, 0]
-        found[(method_of((policy, budget, note)), task)] = (100 * low, 100 * high)
-    return found
-
-
-def with_intervals(cells: pd.DataFrame, intervals: dict[tuple[RowKey, str], tuple[float, float]]) -> pd.DataFrame:
-    """Table cells of ours with `[low, high]` appended where an interval exists."""
-    cells = cells.copy()
-    for (method, task), (low, high) in intervals.items():
-        if method in cells.index and task in cells.columns:
-            cells.loc[method, task] = f"{cells.loc[method, task]} [{low:.1f}, {high:.1f}]"
-    return cells
 
 
 def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -114,7 +101,8 @@ def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tup
 def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path) -> Path | None:
     """P(X > Y) with 95% intervals for every pair of our methods (X before Y in the paper's order)."""
     _, metrics = _rliable()
-    pairs = list(itertools.combinations(matrices, 2))
+    pairs = [(x, y) for x, y in itertools.combinations(matrices, 2)
+             if matrices[x].shape[0] > 1 and matrices[y].shape[0] > 1]  # one seed has no spread to compare
     if not pairs:
         return None
     import matplotlib

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from harness import provenance
+from harness import provenance, registry
 from harness.atomic import write_atomic, write_text_atomic
 from harness.errors import HarnessError
-from harness.evaluate.metrics import across_seeds, paper_average
+from harness.evaluate.metrics import across_seeds, paper_average, top_k_for_suite
 from harness.provenance import REPO_ROOT
 from harness.report import intervals, paper, tables
 from harness.report.markdown import to_markdown
@@ -34,7 +34,7 @@ TABLE_NAMES = ("summary", "per_task", "expert", *tables.COMPARISONS, "inference_
 PROTOCOL = ("Success rates in \\%; per training seed {k} of its evaluation success rates over training "
             "(Section 4.1.1's top-k protocol), {episodes} evaluation episodes of at most {cap} steps each, "
             "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; a row marked "
-            "(older code SHA) ran on a commit whose policy files differ from the current ones; --- = no run.")
+            "(older code SHA) ran on a commit whose policy source files differ from the current ones; --- = no run.")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -51,28 +51,41 @@ def provenance_note(policy_provenance: dict) -> str:
     return "random init" if policy_provenance.get("encoder_weights") == "random" else ""
 
 
+CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha}",
+              "unknown": "code {sha} unknown here"}
+
+
 def code_note(record) -> str:
-    """`older code <sha>` for a run whose policy files (its folder, the shared parts) have changed
-    since the commit that trained it: its row stands apart from runs of the current code."""
-    from harness.policy_factory import policy_source_paths
+    """Beside a run trained by other code than this checkout's: `older code <sha>` when its policy's
+    source files (its modules and what they import from this repository) differ between that commit
+    and HEAD, `uncommitted code` for a dirty tree, `code <sha> unknown here` when git cannot tell.
+    Such a row stands apart from the runs of the current code; the harness's own files are not compared."""
+    from harness.budgets import base_policy
 
-    changed = provenance.changed_since(record.code_sha, tuple(policy_source_paths(record.identity.policy)))
-    return f"older code {record.code_sha[:7]}" if changed else ""
+    module = registry.module_of("policies", base_policy(record.identity.policy))
+    files = provenance.source_files(module) if module else ()
+    if module and not files:
+        return ""  # a policy from an outside package: its code is not this repository's to compare
+    status = provenance.code_status(record.code_sha, files)
+    return "" if status == "current" else CODE_NOTES[status].format(sha=record.code_sha[:7])
 
 
-def run_note(record) -> str:
-    return ", ".join(n for n in (provenance_note(record.policy_provenance), code_note(record)) if n)
+def run_note(record, code: str | None = None) -> str:
+    """The note of a run's row: its provenance note and its code note (`code`, when known already)."""
+    code = code_note(record) if code is None else code
+    return ", ".join(n for n in (provenance_note(record.policy_provenance), code) if n)
 
 
 def load_runs(runs_root: Path) -> pd.DataFrame:
     rows = []
     for record, path in finished_records(runs_root):
-        identity = record.identity
+        identity, code = record.identity, code_note(record)
         rows.append({"suite": identity.suite, "group": record.group, "task": identity.task,
                      "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
                      "success": 100 * record.success_top_k, "top_k": record.top_k,
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
-                     "evaluations": record.evaluations, "note": run_note(record),
+                     "protocol_k": top_k_for_suite(record.suite_config.get("simulator", identity.suite)),
+                     "evaluations": record.evaluations, "note": run_note(record, code), "current_code": not code,
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or record.suite_config["max_episode_steps"],
                      "path": str(path)})
@@ -87,6 +100,7 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
         std = std if len(df) > 1 else np.nan  # one seed has no spread to show
         rows.append({"suite": suite, "group": group, "task": task, "policy": policy, "budget": budget, "note": note,
                      "method": method_key(policy, budget, note), "source": "ours", "success_mean": mean,
+                     "current_code": bool(df.current_code.all()),
                      "success_std": std, "n_seeds": len(df), "untrained_mean": df["untrained"].mean()})
     return pd.DataFrame(rows)
 
@@ -100,7 +114,7 @@ def paper_rows(suites: list[str]) -> pd.DataFrame:
         "policy": table.method.map(lambda m: POLICY_OF_METHOD.get(m, m)), "budget": "paper",
         "method": table.method.map(lambda m: RowKey(m, "paper")), "source": "paper",
         "success_mean": table.success_rate.astype(float),
-        "success_std": np.nan, "n_seeds": 3, "untrained_mean": np.nan})
+        "success_std": np.nan, "n_seeds": 3, "untrained_mean": np.nan, "current_code": True})
 
 
 def _styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label: str) -> str:
@@ -172,8 +186,10 @@ def summary_table(long: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     counts = subset.groupby("column").task.nunique()
     means = subset.pivot_table(index="method", columns="column", values="success_mean", aggfunc="mean")
     means.columns = [f"{c} ({counts[c]})" for c in means.columns]
-    # Averages over the tasks every one of our methods has, so the rows average the same tasks.
+    # Averages over the tasks every one of our methods of the current code has, so the rows average
+    # the same tasks (a row of older code keeps "—" rather than narrowing every other row's tasks).
     ours = subset[subset.source == "ours"]
+    ours = ours[ours.current_code] if ours.current_code.any() else ours
     common = set.intersection(*(set(zip(g.suite, g.task, strict=True)) for _, g in ours.groupby("method")))
     shared = subset[[(s, t) in common for s, t in zip(subset.suite, subset.task, strict=True)]]
     complete = shared.groupby("method").task.nunique() == len(common)
@@ -252,13 +268,15 @@ def _top_k_phrase(runs: pd.DataFrame) -> str:
     fewer evaluations is captioned as the mean of its evaluations, never as a top-k."""
     if runs.empty:
         return "mean of the 5 highest"
-    def phrase(k: int, n: int) -> str:
+    def phrase(k: int, n: int, protocol_k: int) -> str:
         if n <= k:
-            return f"the mean of all {n} (k={k} needs more)"
-        return f"the mean of the {k} highest" if k > 1 else "the highest"
+            text = f"the mean of all {n} (k={k} needs more)"
+        else:
+            text = f"the mean of the {k} highest" if k > 1 else "the highest"
+        return text + (f" (k={k}: the budget's, below the protocol's {protocol_k})" if k < protocol_k else "")
 
     counts = runs.evaluations.map(lambda evals: sum(e.epoch > 0 for e in evals))
-    return " / ".join(sorted({phrase(k, n) for k, n in zip(runs.top_k, counts, strict=True)}))
+    return " / ".join(sorted({phrase(k, n, p) for k, n, p in zip(runs.top_k, counts, runs.protocol_k, strict=True)}))
 
 
 def _expert_csvs(runs_root: Path) -> dict[str, pd.DataFrame]:
@@ -300,9 +318,9 @@ class _Writer:
 
 def write_report(runs_root: Path, out: Path, table_names: list[str] | None = None,
                  compare_paper: bool = False, ci: bool = False) -> pd.DataFrame:
-    """Every table asked for; `ci` adds rliable's 95% intervals to our per-task cells, an
-    `intervals_<suite>` table (mean and IQM with intervals) and the probability-of-improvement
-    figure (harness.report.intervals)."""
+    """Every table asked for; `ci` adds, per suite, an `intervals_<suite>` table (rliable's mean and
+    IQM of our methods with 95% intervals) and the probability-of-improvement figure
+    (harness.report.intervals)."""
     names = list(table_names or TABLE_NAMES)
     unknown = sorted(set(names) - set(TABLE_NAMES))
     if unknown:
@@ -332,11 +350,9 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
                      "run on (--- for a row without all of them; no std with one group); the capitalised columns "
                      "are the paper's Table 1 as printed (all its tasks). " + protocol)
         print(to_markdown(labelled(console_view(cells, means))))
-    task_intervals = intervals.task_intervals(runs, _method_of) if ci and not runs.empty else {}
     if "per_task" in names:
         for suite in suites:
             cells, means = per_task_table(long, suite)
-            cells = intervals.with_intervals(cells, task_intervals)
             writer.table(f"per_task_{suite}", cells, means, f"Success per task on {suite} (the appendix's "
                          "per-task table). " + protocol)
             written.append(learning_curves(runs, suite, out))
@@ -382,15 +398,18 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
     from harness.budgets import variants
 
     methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
+    methods = methods[methods.current_code] if methods.current_code.any() else methods
     matrices, tasks = intervals.score_matrices(methods, _method_of)
     if not matrices:
         return []
     cells, means = intervals.aggregate_table(matrices, tasks)
     writer.table(f"intervals_{suite}", cells, means, f"Our methods on {suite} over the {len(tasks)} task(s) all of "
                  "them ran: mean and interquartile mean (IQM) of the per-seed, per-task success with 95\\% "
-                 "stratified-bootstrap intervals (rliable; seeds resampled within each task; n=1: one seed, no "
-                 "interval). " + protocol, paper_delta=False)
+                 "stratified-bootstrap intervals (rliable; seeds resampled within each task; they cover seed and "
+                 "task variation of the per-seed metric; n=1: one seed, no interval). " + protocol, paper_delta=False)
     figure = intervals.improvement_figure(matrices, suite, out)
+    if figure is None:
+        print(f"{suite}: no pair of methods with 2 or more seeds each; probability-of-improvement figure skipped")
     return [figure] if figure else []
 
 
