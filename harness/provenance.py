@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import platform
 import subprocess
 import sys
@@ -55,6 +56,15 @@ def source_files(module: str) -> tuple[str, ...]:
             elif isinstance(node, ast.Import):
                 pending += [alias.name for alias in node.names]
     return tuple(sorted(str(p.relative_to(REPO_ROOT)) for p in found if p.name != "__init__.py" or p.stat().st_size))
+
+
+def source_hash(files: tuple[str, ...]) -> str:
+    """sha256 over the paths and contents of source files (relative to the repository root): what
+    a run records of its policy's code, so a later report can tell whether that code changed."""
+    digest = hashlib.sha256()
+    for name in files:
+        digest.update(name.encode() + b"\0" + (REPO_ROOT / name).read_bytes() + b"\0")
+    return digest.hexdigest()
 
 
 @functools.lru_cache(maxsize=256)

@@ -96,6 +96,9 @@ class RunRecord:
     updated: str | None = None
     finished: str | None = None
     policy_provenance: dict[str, Any] = field(default_factory=dict)
+    # sha256 of the policy's source files (provenance.source_files) when it trained: the report
+    # compares it with today's files to mark rows of other code, dirty trees included.
+    policy_source_hash: str | None = None
     top_k: int | None = None
     success_top_k: float | None = None
     success_final: float | None = None

@@ -111,3 +111,18 @@ def test_code_status_reads_git():
     assert code_status(head, files) == ("uncommitted" if head.endswith("-dirty") else "current")
     assert code_status("0" * 40, files) == "unknown"  # not a commit of this history
     assert code_status("abc-dirty", files) == "uncommitted"
+
+
+def test_a_record_of_todays_policy_files_is_current_even_from_a_dirty_tree():
+    """A run records the hash of its policy's source files; the report compares it with today's."""
+    from harness.jobs.runner import policy_source_hash
+    from harness.report.write import code_note
+    from harness.runs import finished_records
+
+    record, _ = next((r, p) for r, p in finished_records(ROOT / "results" / "runs") if r.identity.policy == "dp")
+    record.policy_source_hash, record.code_sha = policy_source_hash("dp"), "0123456789abcdef-dirty"
+    assert code_note(record) == ""
+    record.policy_source_hash = "0" * 64
+    assert code_note(record) == "uncommitted code 0123456"
+    record.code_sha = "0123456789abcdef"
+    assert code_note(record) == "older code 0123456"

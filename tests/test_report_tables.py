@@ -68,10 +68,27 @@ def test_summary_average_is_table_1s_aggregation_over_groups():
     rows = [("medium", "basketball", 100.0), ("medium", "sweep", 80.0), ("medium", "hammer", 90.0),
             ("hard", "push", 40.0)]
     long = pd.DataFrame([{"suite": "metaworld", "group": g, "task": t, "policy": "h3dp", "budget": "cpu",
-                          "method": tables.RowKey("H3DP", "ours", "cpu"), "source": "ours", "success_mean": s}
+                          "method": tables.RowKey("H3DP", "ours", "cpu"), "source": "ours", "success_mean": s,
+                          "current_code": True}
                          for g, t, s in rows])
     cells, means = summary_table(long)
     key = tables.RowKey("H3DP", "ours", "cpu")
     # groups: medium 90, hard 40 -> 65 ± 35.4 (ddof 1); a mean over the 4 tasks would give 77.5 ± 22.8
     assert means.loc[key, "Average (4)"] == pytest.approx(65.0)
     assert cells.loc[key, "Average (4)"] == "65.0 ± 35.4"
+
+
+def test_a_row_of_older_code_does_not_narrow_the_tasks_the_current_rows_average():
+    from harness.report.write import summary_table
+
+    def row(policy, name, task, success, current=True, note=""):
+        return {"suite": "metaworld", "group": "medium", "task": task, "policy": policy, "budget": "cpu",
+                "method": tables.RowKey(name, "ours", "cpu", note), "source": "ours", "success_mean": success,
+                "current_code": current}
+
+    long = pd.DataFrame([row("h3dp", "H3DP", "sweep", 80.0), row("h3dp", "H3DP", "hammer", 60.0),
+                         row("dp", "DP", "sweep", 50.0), row("dp", "DP", "hammer", 30.0),
+                         row("dp3", "DP3", "sweep", 90.0, current=False, note="older code abc1234")])
+    cells, means = summary_table(long)
+    assert means.loc[tables.RowKey("H3DP", "ours", "cpu"), "Average (2)"] == pytest.approx(70.0)
+    assert cells.loc[tables.RowKey("DP3", "ours", "cpu", "older code abc1234"), "Average (2)"] == "—"

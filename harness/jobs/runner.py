@@ -62,6 +62,16 @@ def ensure_demos(suite: Suite, task: str, config: RunConfig, data_root: Path, pr
     return dataset, verify
 
 
+def policy_source_hash(policy: str) -> str | None:
+    """The hash of a policy's source files in this checkout; None for a policy from outside it."""
+    from harness import registry
+    from harness.budgets import base_policy
+
+    module = registry.module_of("policies", base_policy(policy))
+    files = provenance.source_files(module) if module else ()
+    return provenance.source_hash(files) if files else None
+
+
 def config_differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
     """`key: old -> new` for every leaf that differs between two config dicts."""
     lines = []
@@ -165,6 +175,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         seed_everything(seed)
         policy = build_policy(config, context)
         record.policy_provenance = policy.provenance()
+        record.policy_source_hash = policy_source_hash(config.policy)
         run_dir.write_record(record)
         stats = compute_stats(dataset, policy.data_request.stats_keys, policy.data_request.pixel_sample_keys)
         policy.fit_normalizer(stats)

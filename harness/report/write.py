@@ -57,16 +57,23 @@ CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha
 
 def code_note(record) -> str:
     """Beside a run trained by other code than this checkout's: `older code <sha>` when its policy's
-    source files (its modules and what they import from this repository) differ between that commit
-    and HEAD, `uncommitted code` for a dirty tree, `code <sha> unknown here` when git cannot tell.
-    Such a row stands apart from the runs of the current code; the harness's own files are not compared."""
+    source files (its modules and what they import from this repository) differ from today's,
+    `uncommitted code <sha>` when they differ and it ran on a dirty tree, `code <sha> unknown here`
+    when that cannot be told. A record holds the hash of those files; an older record without it is
+    compared through git (its commit against HEAD). Such a row stands apart from the runs of the
+    current code; the harness's own files are not compared."""
     from harness.budgets import base_policy
 
     module = registry.module_of("policies", base_policy(record.identity.policy))
     files = provenance.source_files(module) if module else ()
     if module and not files:
         return ""  # a policy from an outside package: its code is not this repository's to compare
-    status = provenance.code_status(record.code_sha, files)
+    if record.policy_source_hash is not None and files:
+        if record.policy_source_hash == provenance.source_hash(files):
+            return ""
+        status = "uncommitted" if record.code_sha.endswith("-dirty") else "older"
+    else:
+        status = provenance.code_status(record.code_sha, files)
     return "" if status == "current" else CODE_NOTES[status].format(sha=record.code_sha[:7])
 
 
@@ -100,8 +107,8 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
         std = std if len(df) > 1 else np.nan  # one seed has no spread to show
         rows.append({"suite": suite, "group": group, "task": task, "policy": policy, "budget": budget, "note": note,
                      "method": method_key(policy, budget, note), "source": "ours", "success_mean": mean,
-                     "current_code": bool(df.current_code.all()),
-                     "success_std": std, "n_seeds": len(df), "untrained_mean": df["untrained"].mean()})
+                     "success_std": std, "n_seeds": len(df), "untrained_mean": df["untrained"].mean(),
+                     "current_code": bool(df.current_code.all())})
     return pd.DataFrame(rows)
 
 
