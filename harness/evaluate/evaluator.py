@@ -7,6 +7,8 @@ the fork); a worker keeps its env and policy between evaluations and loads new w
 
 from __future__ import annotations
 
+import contextlib
+
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -68,6 +70,21 @@ def _build(config: RunConfig, suite: Suite, task: str, context, weights_path: st
     return env, policy
 
 
+@contextlib.contextmanager
+def episode_rng(seed: int, device: str):
+    """Within an episode, the policy's sampling noise comes from a generator seeded with the
+    episode's seed, and the caller's generator state is given back afterwards. An episode's outcome
+    is then a function of the weights and its seed alone, not of which pool worker ran it or what
+    that worker ran before. Without this, identical weights on identical seeds gave 25% and 40% in two
+    runs. In the in-process path, training's random stream is left as it was."""
+    import torch
+
+    devices = [torch.device(device).index or 0] if str(device).startswith("cuda") else []
+    with torch.random.fork_rng(devices=devices):
+        torch.manual_seed(seed)
+        yield
+
+
 def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
                   execution: Execution, device: str):
     import time
@@ -80,10 +97,11 @@ def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: s
         actor.reset()
         record = ("rgb",) if video_dir and index < videos else ()
         started = time.perf_counter()
-        try:
-            episode = run_episode(env, actor, seed, record=record, max_steps=config.eval.max_episode_steps)
-        finally:
-            actor.close()
+        with episode_rng(seed, device):  # around close() too: an asynchronous actor's thread draws until then
+            try:
+                episode = run_episode(env, actor, seed, record=record, max_steps=config.eval.max_episode_steps)
+            finally:
+                actor.close()
         seconds = time.perf_counter() - started
         results.append({"seed": seed, "success": episode.success, "length": episode.length,
                         "steps_per_second": episode.length / seconds})

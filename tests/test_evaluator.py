@@ -1,0 +1,55 @@
+"""Evaluation is a function of the weights and the episode seeds: the policy's sampling noise in an
+episode comes from that episode's seed, whichever worker runs it and whatever ran before."""
+
+import pytest
+from helpers import require_torch_extra
+
+require_torch_extra()
+
+import torch  # noqa: E402
+
+from harness.budgets import resolve  # noqa: E402
+from harness.evaluate.evaluator import SYNC, _run_episodes, episode_rng  # noqa: E402
+
+
+def test_an_episodes_noise_depends_on_its_seed_alone_and_the_callers_stream_is_kept():
+    torch.manual_seed(0)
+    with episode_rng(1_000_000_007, "cpu"):
+        first = torch.randn(4)
+    before = torch.random.get_rng_state()
+    torch.randn(100)  # whatever ran before in this process (another episode, training)
+    with episode_rng(1_000_000_007, "cpu"):
+        again = torch.randn(4)
+    assert torch.equal(first, again)
+    torch.manual_seed(0)
+    torch.randn(100)
+    expected_next = torch.randn(1)
+    torch.random.set_rng_state(before)
+    torch.randn(100)
+    with episode_rng(5, "cpu"):
+        torch.randn(10)
+    assert torch.equal(torch.randn(1), expected_next)  # the episode's draws did not advance the caller's stream
+
+
+@pytest.mark.sim
+def test_an_evaluation_leaves_the_training_stream_as_it_was():
+    """In-process evaluation (one worker) between training epochs must not shift training's noise."""
+    from helpers import policy_context_for_tests
+
+    from harness import registry
+    from harness.policy_factory import build_policy
+    from harness.suites.base import SuiteConfig
+
+    config = resolve("smoke", "smoke", "dp")
+    suite = registry.get("suites", "metaworld")(SuiteConfig.packaged("smoke"))
+    policy = build_policy(config, policy_context_for_tests(config))
+    policy.eval()
+    env = suite.make_env("button-press-topdown", image_size=tuple(config.image_size), camera=config.camera)
+    try:
+        torch.manual_seed(3)
+        state = torch.random.get_rng_state()
+        results = _run_episodes(env, policy, config, [1_000_000_000, 1_000_000_001], None, 0, SYNC, "cpu")
+        assert torch.equal(torch.random.get_rng_state(), state)
+        assert [r["seed"] for r in results] == [1_000_000_000, 1_000_000_001]
+    finally:
+        env.close()
