@@ -8,7 +8,6 @@ the fork); a worker keeps its env and policy between evaluations and loads new w
 from __future__ import annotations
 
 import contextlib
-
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
