@@ -93,7 +93,17 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
     shutil.copytree(ROOT / "results" / "runs", runs)
     assert main(["report", "--runs", str(runs), "--out", str(tmp_path / "report"), "--ci"]) == 0
     report = tmp_path / "report"
-    assert (report / "intervals_metaworld.tex").exists()
+    # DP and DP3 ran both tasks with today's policy code: their intervals table exists; a row of
+    # older code is left out of it rather than narrowing the shared tasks.
+    only = tmp_path / "dp_dp3"
+    for policy in ("dp", "dp3"):
+        for task_dir in (ROOT / "results" / "runs" / "metaworld").iterdir():
+            if (task_dir / policy).exists():
+                shutil.copytree(task_dir / policy, only / "metaworld" / task_dir.name / policy)
+    assert main(["report", "--runs", str(only), "--out", str(tmp_path / "r2"), "--ci", "--table", "per_task"]) == 0
+    intervals_md = (tmp_path / "r2" / "intervals_metaworld.md").read_text()
+    assert "| DP [ours, cpu] |" in intervals_md and "| DP3 [ours, cpu] |" in intervals_md
+    assert "1 x 2" in intervals_md  # one seed on two tasks
     text = (report / "per_task_metaworld.md").read_text()
     for record, _ in finished_records(runs):
         files = source_files(module_of("policies", base_policy(record.identity.policy)))

@@ -408,6 +408,7 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
     methods = methods[methods.current_code] if methods.current_code.any() else methods
     matrices, tasks = intervals.score_matrices(methods, _method_of)
     if not matrices:
+        print(f"{suite}: no task that all our methods ran (of the current code); intervals table skipped")
         return []
     cells, means = intervals.aggregate_table(matrices, tasks)
     writer.table(f"intervals_{suite}", cells, means, f"Our methods on {suite} over the {len(tasks)} task(s) all of "
