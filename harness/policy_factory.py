@@ -44,3 +44,11 @@ def build_policy(config: RunConfig, context):
     except (TypeError, ValueError) as exc:
         raise HarnessError(f"policy {config.policy!r} (budget {config.budget}): {exc}") from exc
 
+
+def policy_source_files(policy: str) -> tuple[str, ...]:
+    """The files of this checkout a policy (or ablation variant) runs, found from its entry point's
+    module without importing it; empty for a policy from outside the repository or an unknown name."""
+    from harness import provenance
+
+    module = registry.module_of("policies", base_policy(policy))
+    return provenance.source_files(module) if module else ()

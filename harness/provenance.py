@@ -58,9 +58,11 @@ def source_files(module: str) -> tuple[str, ...]:
     return tuple(sorted(str(p.relative_to(REPO_ROOT)) for p in found if p.name != "__init__.py" or p.stat().st_size))
 
 
+@functools.lru_cache(maxsize=64)
 def source_hash(files: tuple[str, ...]) -> str:
     """sha256 over the paths and contents of source files (relative to the repository root): what
-    a run records of its policy's code, so a later report can tell whether that code changed."""
+    a run records of its policy's code, so a later report can tell whether that code changed. Read
+    once per process, as the modules a process runs are imported once."""
     digest = hashlib.sha256()
     for name in files:
         digest.update(name.encode() + b"\0" + (REPO_ROOT / name).read_bytes() + b"\0")

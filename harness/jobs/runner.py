@@ -64,11 +64,9 @@ def ensure_demos(suite: Suite, task: str, config: RunConfig, data_root: Path, pr
 
 def policy_source_hash(policy: str) -> str | None:
     """The hash of a policy's source files in this checkout; None for a policy from outside it."""
-    from harness import registry
-    from harness.budgets import base_policy
+    from harness.policy_factory import policy_source_files
 
-    module = registry.module_of("policies", base_policy(policy))
-    files = provenance.source_files(module) if module else ()
+    files = policy_source_files(policy)
     return provenance.source_hash(files) if files else None
 
 

@@ -22,6 +22,7 @@ import pandas as pd
 
 from harness import provenance, registry
 from harness.atomic import write_atomic, write_text_atomic
+from harness.budgets import base_policy
 from harness.errors import HarnessError
 from harness.evaluate.metrics import across_seeds, paper_average, top_k_for_suite
 from harness.provenance import REPO_ROOT
@@ -62,11 +63,10 @@ def code_note(record) -> str:
     when that cannot be told. A record holds the hash of those files; an older record without it is
     compared through git (its commit against HEAD). Such a row stands apart from the runs of the
     current code; the harness's own files are not compared."""
-    from harness.budgets import base_policy
+    from harness.policy_factory import policy_source_files
 
-    module = registry.module_of("policies", base_policy(record.identity.policy))
-    files = provenance.source_files(module) if module else ()
-    if module and not files:
+    files = policy_source_files(record.identity.policy)
+    if not files and registry.module_of("policies", base_policy(record.identity.policy)):
         return ""  # a policy from an outside package: its code is not this repository's to compare
     if record.policy_source_hash is not None and files:
         if record.policy_source_hash == provenance.source_hash(files):
@@ -75,6 +75,11 @@ def code_note(record) -> str:
     else:
         status = provenance.code_status(record.code_sha, files)
     return "" if status == "current" else CODE_NOTES[status].format(sha=record.code_sha[:7])
+
+
+def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
+    """The rows of today's policy code, which pick the tasks methods share; all rows when none is."""
+    return frame[frame.current_code] if frame.current_code.any() else frame
 
 
 def run_note(record, code: str | None = None) -> str:
@@ -195,8 +200,7 @@ def summary_table(long: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     means.columns = [f"{c} ({counts[c]})" for c in means.columns]
     # Averages over the tasks every one of our methods of the current code has, so the rows average
     # the same tasks (a row of older code keeps "—" rather than narrowing every other row's tasks).
-    ours = subset[subset.source == "ours"]
-    ours = ours[ours.current_code] if ours.current_code.any() else ours
+    ours = current_code_rows(subset[subset.source == "ours"])
     common = set.intersection(*(set(zip(g.suite, g.task, strict=True)) for _, g in ours.groupby("method")))
     shared = subset[[(s, t) in common for s, t in zip(subset.suite, subset.task, strict=True)]]
     complete = shared.groupby("method").task.nunique() == len(common)
@@ -404,8 +408,7 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
     tasks they all ran) and its probability-of-improvement figure."""
     from harness.budgets import variants
 
-    methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
-    methods = methods[methods.current_code] if methods.current_code.any() else methods
+    methods = current_code_rows(runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))])
     matrices, tasks = intervals.score_matrices(methods, _method_of)
     if not matrices:
         print(f"{suite}: no task that all our methods ran (of the current code); intervals table skipped")
