@@ -133,6 +133,17 @@ def cmd_collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import_robomimic(args: argparse.Namespace) -> int:
+    from harness.data.robomimic_import import import_robomimic
+
+    result = import_robomimic(_suite("robosuite"), Path(args.file), Path(args.out), overwrite=args.overwrite,
+                              image_size=_image_size(args.image_size), camera=args.camera,
+                              max_demos=args.max_demos, progress=not args.quiet)
+    print(f"wrote {result.out}: {result.demos} {result.task} demos ({result.successes} end in success), "
+          f"{result.frames} frames in {result.seconds:.1f} s; dataset hash {result.content_hash}")
+    return 0
+
+
 def cmd_expert_success(args: argparse.Namespace) -> int:
     from harness.report.expert_table import write_expert_table
 
@@ -143,8 +154,9 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
 
 
 def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
-    """The suites to run and, for `all`, what is left out and why: installed suites whose simulator
-    is missing, and the paper's benchmarks no suite of this installation covers."""
+    """The suites to run and, for `all` (the paper's benchmarks), what is left out and why: installed
+    suites outside the paper or whose simulator is missing, and the paper's benchmarks no suite of
+    this installation covers."""
     from harness.report.paper import BENCHMARK_OF_SUITE
 
     if spec != "all":
@@ -156,6 +168,9 @@ def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
             suite = _suite(name)
         except HarnessError as exc:
             skipped.append((f"suite {name}", str(exc)))
+            continue
+        if not suite.config.paper_groups:
+            skipped.append((f"suite {name}", f"not a benchmark of the paper; run it by name (--suite {name})"))
             continue
         reason = suite.unavailable()
         if reason:
@@ -408,6 +423,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--preview", action="store_true", help="also write OUT.preview.png (rgb, depth, point clouds)")
     p.set_defaults(func=cmd_collect)
+
+    p = sub.add_parser("import-robomimic", help="replay a robomimic HDF5 file to RGB-D into a demo store "
+                                                "(robosuite suite)")
+    p.add_argument("file", help="robomimic .hdf5 (data/demo_N/{actions,states}, env_args)")
+    p.add_argument("--out", required=True, help="output directory (a .zarr store)")
+    p.add_argument("--max-demos", type=_count(1, MAX_EPISODES), help="import only the first N demos")
+    p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the suite's)")
+    p.add_argument("--camera", help="camera name (default: the suite's)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_import_robomimic)
 
     p = sub.add_parser("expert-success", help="expert success rates (no rendering) beside the paper's")
     p.add_argument("--suite", required=True)

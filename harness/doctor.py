@@ -16,24 +16,26 @@ from harness import gl
 _PROBE = """
 import json, sys, time
 from harness import registry
-suite = registry.get("suites", "metaworld")()
+suite = registry.get("suites", sys.argv[1])()
 t = time.perf_counter()
-env = suite.make_env("reach", image_size=(64, 64))
+env = suite.make_env(sys.argv[2], image_size=(64, 64))
 obs = env.reset(0)
 depth = obs["depth"]
 print(json.dumps({"rgb_shape": list(obs["rgb"].shape), "depth_min_m": float(depth[depth > 0].min()),
                   "depth_max_m": float(depth.max()), "seconds": time.perf_counter() - t}))
 """
+# One task per suite whose frame the doctor renders; a suite is probed when its package is installed.
+PROBE_TASKS = {"metaworld": ("metaworld", "reach"), "robosuite": ("robosuite", "lift")}
 
 PACKAGES = ("numpy", "zarr", "torch", "diffusers", "mujoco", "metaworld", "gymnasium", "mani-skill",
             "robosuite", "gymnasium-robotics", "stable-baselines3", "ray")
 
 
-def probe_backend(backend: str, timeout: float = 120.0) -> tuple[bool, str]:
+def probe_backend(backend: str, suite: str = "metaworld", timeout: float = 120.0) -> tuple[bool, str]:
     env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
     try:
-        proc = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
-                              timeout=timeout)
+        proc = subprocess.run([sys.executable, "-c", _PROBE, suite, PROBE_TASKS[suite][1]], env=env,
+                              capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return False, f"timed out after {timeout:.0f} s"
     if proc.returncode == 0:
@@ -74,5 +76,19 @@ def run_doctor(print_fn=print) -> int:
     if effective not in working:
         print_fn(f"FAIL: MUJOCO_GL={effective} does not render here; export MUJOCO_GL={working[0]}")
         return 1
+    for suite, (package, task) in PROBE_TASKS.items():
+        if suite == "metaworld":
+            continue  # probed above, on every backend
+        try:
+            version(package)
+        except PackageNotFoundError:
+            print_fn(f"suite {suite:9s} not installed (pip install -e '.[{suite}]')")
+            continue
+        ok, detail = probe_backend(effective, suite)
+        print_fn(f"suite {suite:9s} {'ok  ' if ok else 'FAIL'} {task}: {detail}")
+        if not ok:
+            print_fn(f"FAIL: {suite} does not render with MUJOCO_GL={effective}; "
+                     f"reinstall its extra: pip install -e '.[{suite}]'")
+            return 1
     print_fn(f"ok: rendering works with MUJOCO_GL={effective}")
     return 0

@@ -58,3 +58,21 @@ def policy_context_for_tests(config, depth_range_m=(1.0, 2.2), action_dim: int =
 
     suite_config = dataclasses.replace(SuiteConfig.packaged("metaworld"), depth_range_m=tuple(depth_range_m))
     return policy_context(config, suite_config, action_dim, proprio_dim)
+
+
+def ray_depths(env, camera, pixels, visible_groups=(0, 1, 2)):
+    """True z-depth per pixel from MuJoCo ray casts against the rendered geom groups."""
+    import mujoco
+
+    geomgroup = np.array([int(g in visible_groups) for g in range(6)], dtype=np.uint8)
+    k_inv = np.linalg.inv(camera.intrinsics)
+    rotation, origin = camera.cam_to_world[:3, :3], camera.cam_to_world[:3, 3]
+    depths = []
+    for u, v in pixels:
+        ray_cam = k_inv @ np.array([u, v, 1.0])  # z = 1 in the camera frame
+        direction = rotation @ ray_cam
+        length = np.linalg.norm(direction)
+        geom = np.zeros(1, dtype=np.int32)
+        distance = mujoco.mj_ray(env.model, env.data, origin, direction / length, geomgroup, 1, -1, geom)
+        depths.append(distance / length if distance >= 0 else np.nan)  # distance/|ray| = z
+    return np.array(depths)

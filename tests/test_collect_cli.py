@@ -1,5 +1,6 @@
 """`harness collect` and `harness list` end to end on the real Meta-World simulator."""
 
+import importlib.util
 import json
 import os
 import re
@@ -118,3 +119,5 @@ def test_doctor_renders_here(capsys):
     assert main(["doctor"]) == 0
     out = capsys.readouterr().out
     assert "GL backend egl     ok" in out
+    if importlib.util.find_spec("robosuite"):  # the doctor renders every installed suite
+        assert "suite robosuite ok   lift: rendered [64, 64, 3] RGB-D" in out

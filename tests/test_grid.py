@@ -126,4 +126,6 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     assert proc.returncode == 0 and "252 training jobs" in output, output
     assert output.startswith("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods")
     assert "skipped: benchmark ManiSkill: no suite for it is installed" in output
+    # Suites outside the paper are run by name, never by `--suite all`.
+    assert "skipped: suite robosuite: not a benchmark of the paper; run it by name (--suite robosuite)" in output
     assert not (tmp_path / "none").exists()

@@ -2,26 +2,9 @@
 
 import numpy as np
 import pytest
+from helpers import ray_depths
 
 pytestmark = pytest.mark.sim
-
-
-def _ray_depths(env, camera, pixels):
-    """True z-depth per pixel from MuJoCo ray casts against visible geoms (groups 0-2)."""
-    import mujoco
-
-    geomgroup = np.array([1, 1, 1, 0, 0, 0], dtype=np.uint8)
-    k_inv = np.linalg.inv(camera.intrinsics)
-    rotation, origin = camera.cam_to_world[:3, :3], camera.cam_to_world[:3, 3]
-    depths = []
-    for u, v in pixels:
-        ray_cam = k_inv @ np.array([u, v, 1.0])  # z = 1 in the camera frame
-        direction = rotation @ ray_cam
-        length = np.linalg.norm(direction)
-        geom = np.zeros(1, dtype=np.int32)
-        distance = mujoco.mj_ray(env.model, env.data, origin, direction / length, geomgroup, 1, -1, geom)
-        depths.append(distance / length if distance >= 0 else np.nan)  # distance/|ray| = z
-    return np.array(depths)
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +29,7 @@ def test_depth_is_metric_and_camera_model_matches_geometry(env):
     camera = env.camera_model()
     rng = np.random.default_rng(0)
     pixels = np.stack([rng.integers(2, 126, 300), rng.integers(2, 94, 300)], axis=1)
-    truth = _ray_depths(env, camera, pixels)
+    truth = ray_depths(env, camera, pixels)
     rendered = obs["depth"][pixels[:, 1], pixels[:, 0]]
     hit = np.isfinite(truth)
     # A pixel reads 0 ("no return") exactly where its ray leaves the scene.
@@ -68,7 +51,7 @@ def test_upright_rotation_is_in_the_camera_model(metaworld_suite, env):
     flipped = obs["depth"][::-1, ::-1]
     rng = np.random.default_rng(1)
     pixels = np.stack([rng.integers(2, 126, 200), rng.integers(2, 94, 200)], axis=1)
-    truth = _ray_depths(env, camera, pixels)
+    truth = ray_depths(env, camera, pixels)
     valid = np.isfinite(truth)
     assert np.median(np.abs(flipped[pixels[:, 1], pixels[:, 0]][valid] - truth[valid])) > 0.01
     assert np.median(np.abs(obs["depth"][pixels[:, 1], pixels[:, 0]][valid] - truth[valid])) < 1e-4

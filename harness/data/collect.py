@@ -67,6 +67,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
     env = suite.make_env(task, image_size=image_size, camera=camera)
     attrs = {
         "suite": suite.name, "task": task, "simulator_versions": suite.versions(),
+        "simulator_options": suite.config.simulator_options,
         "expert": name, "expert_kind": getattr(expert, "kind", "unknown"), "seed": seed,
         "episode_seed_scheme": f"demo_episode_seed(seed, i) = seed * {seeding.EPISODES_PER_SEED} + i",
         "image_size": list(image_size),

@@ -66,6 +66,9 @@ class SuiteConfig:
     paper_groups: list[str]
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
     point_cloud: dict[str, Any] | None = None  # n_points and crop boxes per variant (harness.suites.pointcloud)
+    # What a simulator is built with beyond the task (robosuite: robot, arm controller, control rate);
+    # recorded with the suite config in every run record and in the dataset's attributes.
+    simulator_options: dict[str, Any] = field(default_factory=dict)
     # What `harness run --suite <this>` trains when --budget / --policies are not given.
     default_budget: str = DEFAULT_BUDGET
     default_policies: list[str] = field(default_factory=lambda: list(TABLE1_POLICIES))
@@ -164,6 +167,9 @@ class Suite(abc.ABC):
 
     @property
     def paper_tasks(self) -> list[str]:
+        """The tasks of the paper's benchmark; for a suite outside the paper, all of its tasks."""
+        if not self.config.paper_groups:
+            return self.tasks
         return [t for g in self.config.paper_groups for t in self.config.groups[g]]
 
     def group_of(self, task: str) -> str:

@@ -17,7 +17,7 @@ from harness import gl
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
-from harness.suites.mujoco_camera import MujocoRGBDCamera
+from harness.suites.mujoco_camera import MujocoRGBDCamera, fixed_camera_model
 from harness.suites.pointcloud import PointCloudSpec, point_clouds
 
 # The first 4 entries of Meta-World's observation: end-effector xyz and gripper opening.
@@ -78,7 +78,8 @@ class MetaWorldEnv(SuiteEnv):
             self._max_depth = config.max_valid_depth_m
             self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
             mujoco.mj_forward(model, self._env.data)
-            self._camera_model = self._build_camera_model()  # a fixed camera: computed once
+            self._camera_model = fixed_camera_model(model, self._env.data, self._camera_id, camera, self._height,
+                                                    self._width, rotate_180=self._rotate_180)  # fixed: once
             try:
                 self._renderer = MujocoRGBDCamera(model, self._env.data, self._camera_id,
                                                   self._height, self._width)
@@ -131,22 +132,6 @@ class MetaWorldEnv(SuiteEnv):
 
     def camera_model(self) -> CameraModel | None:
         return self._camera_model if self._renderer is not None else None
-
-    def _build_camera_model(self) -> CameraModel:
-        model, data = self._env.model, self._env.data
-        fovy = np.deg2rad(model.cam_fovy[self._camera_id])
-        focal = 0.5 * self._height / np.tan(0.5 * fovy)
-        intrinsics = np.array([[focal, 0.0, (self._width - 1) / 2.0],
-                               [0.0, focal, (self._height - 1) / 2.0],
-                               [0.0, 0.0, 1.0]])
-        # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
-        rotation = data.cam_xmat[self._camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
-        if self._rotate_180:
-            rotation = rotation @ np.diag([-1.0, -1.0, 1.0])
-        cam_to_world = np.eye(4)
-        cam_to_world[:3, :3] = rotation
-        cam_to_world[:3, 3] = data.cam_xpos[self._camera_id]
-        return CameraModel(self._camera_name, self._height, self._width, intrinsics, cam_to_world)
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -15,6 +15,8 @@ import atexit
 
 import numpy as np
 
+from harness.suites.base import CameraModel
+
 
 def reversed_zbuffer_to_metres(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
     """Reversed-Z depth-buffer values (1 at the near plane, 0 at the far plane) to metres along
@@ -24,7 +26,8 @@ def reversed_zbuffer_to_metres(zbuffer: np.ndarray, near: float, far: float) -> 
 
 
 class MujocoRGBDCamera:
-    def __init__(self, model, data, camera_id: int, height: int, width: int):
+    def __init__(self, model, data, camera_id: int, height: int, width: int,
+                 visible_geom_groups: tuple[int, ...] | None = None):
         import mujoco
 
         self._mujoco = mujoco
@@ -45,6 +48,8 @@ class MujocoRGBDCamera:
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._camera.fixedcamid = camera_id
         self._option = mujoco.MjvOption()
+        if visible_geom_groups is not None:  # e.g. robosuite: visual meshes only, not collision geoms
+            self._option.geomgroup[:] = [int(g in visible_geom_groups) for g in range(len(self._option.geomgroup))]
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._rgb = np.empty((height, width, 3), dtype=np.uint8)
         self._zbuffer = np.empty((height, width), dtype=np.float32)
@@ -67,3 +72,23 @@ class MujocoRGBDCamera:
             self._context.free()
             self._gl.free()
             self._gl = None
+
+
+def fixed_camera_model(model, data, camera_id: int, name: str, height: int, width: int, *,
+                       rotate_180: bool = False) -> CameraModel:
+    """The pinhole model of a fixed MuJoCo camera as rendered by `MujocoRGBDCamera` (square pixels,
+    vertical field of view `cam_fovy`), in the OpenCV convention; ``rotate_180`` for frames a suite
+    turns upright with ``img[::-1, ::-1]``. Needs ``mj_forward`` to have run (for ``cam_xpos``)."""
+    fovy = np.deg2rad(model.cam_fovy[camera_id])
+    focal = 0.5 * height / np.tan(0.5 * fovy)
+    intrinsics = np.array([[focal, 0.0, (width - 1) / 2.0],
+                           [0.0, focal, (height - 1) / 2.0],
+                           [0.0, 0.0, 1.0]])
+    # MuJoCo cameras look along -z with +y up; OpenCV looks along +z with +y down.
+    rotation = data.cam_xmat[camera_id].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+    if rotate_180:
+        rotation = rotation @ np.diag([-1.0, -1.0, 1.0])
+    cam_to_world = np.eye(4)
+    cam_to_world[:3, :3] = rotation
+    cam_to_world[:3, 3] = data.cam_xpos[camera_id]
+    return CameraModel(name, height, width, intrinsics, cam_to_world)

@@ -52,7 +52,10 @@ defaults:
   # DP3's own diffusion settings (Ze et al. 2024): sample prediction, DDIM with 10 steps.
   policy_diffusion:
     dp3: {prediction_type: sample, inference_timesteps: 10}
-suites: {}
+suites:
+  # robosuite (not in the paper): Diffusion Policy's robomimic horizons, T_o 2, T_a 8, T_p 16.
+  robosuite:
+    horizons: {obs: 2, action: 8, pred: 16}
 # A training job trains and runs its 2 evaluation workers: both cores of a laptop.
 resources:
   train: {cpus: 2}

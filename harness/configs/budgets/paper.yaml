@@ -91,6 +91,15 @@ suites:
     train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
     diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}
     policies: {h3dp: {scales: [[1, 3], [3, 5], [5, 7], [5, 9]]}}
+  # robosuite is not in the paper: Diffusion Policy's robomimic image settings (its
+  # image_*_diffusion_policy_cnn configs: 84x84, T_o 2, T_a 8, T_p 16, DDPM 100 steps, lr 1e-4,
+  # AdamW (0.95, 0.999), weight decay 1e-6, cosine; 200 demos per task as robomimic's PH sets).
+  robosuite:
+    demos: 200
+    image_size: [84, 84]
+    horizons: {obs: 2, action: 8, pred: 16}
+    train: {lr: 1.0e-4, betas: [0.95, 0.999], weight_decay: 1.0e-6, lr_schedule: cosine}
+    diffusion: {train_timesteps: 100, inference_timesteps: 100, sampler: ddpm, prediction_type: epsilon}
 # One GPU per training job (training and its 8 evaluation workers, rendering with EGL on it);
 # collection is CPU work (the scripted experts act on the simulator state).
 resources:
