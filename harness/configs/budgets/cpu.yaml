@@ -54,8 +54,11 @@ defaults:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites:
   # robosuite (not in the paper): Diffusion Policy's robomimic horizons, T_o 2, T_a 8, T_p 16.
+  # Episodes stop at 200 steps instead of the suite's 400: the scripted Lift demos take ~40, and a
+  # failing episode renders at ~18 frames/s here, so 400 would spend ~40 min of each run on failures.
   robosuite:
     horizons: {obs: 2, action: 8, pred: 16}
+    eval: {max_episode_steps: 200}
 # A training job trains and runs its 2 evaluation workers: both cores of a laptop.
 resources:
   train: {cpus: 2}
