@@ -415,9 +415,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory (a .zarr store)")
     p.add_argument("--expert", help="expert name (default: the suite's)")
     p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the paper's for the suite)")
-    p.add_argument("--precision", choices=PRECISIONS, default=None,
-                   help="autocast precision of the forward pass (default: the budget's train.precision; changes "
-                        "the config hash); weights, loss and EMA stay fp32")
     p.add_argument("--camera", help="camera name (default: the suite's)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
