@@ -144,6 +144,21 @@ def cmd_import_robomimic(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_expert_train(args: argparse.Namespace) -> int:
+    from experts.sb3_rl import RLTrainingConfig, train_expert
+
+    suite = _suite(args.suite)
+    suite.check_task(args.task)
+    config = RLTrainingConfig(suite.name, args.task, args.algo, args.steps, seed=args.seed, n_envs=args.envs,
+                              eval_every=args.eval_every, eval_episodes=args.eval_episodes)
+    record = train_expert(suite, config, Path(args.out) if args.out else None, restart=args.restart,
+                          progress=not args.quiet)
+    print(f"expert {record['algorithm']} on {suite.name}/{args.task}: best success "
+          f"{100 * record['success']:.1f}% over {args.eval_episodes} held-out episodes after {record['steps']} steps "
+          f"({record['train_seconds'] / 60:.1f} min)")
+    return 0
+
+
 def cmd_expert_success(args: argparse.Namespace) -> int:
     from harness.report.expert_table import write_expert_table
 
@@ -151,6 +166,18 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
     ensure_output_dir(Path(args.out), "--out")
     write_expert_table(suite, suite.resolve_tasks(args.tasks), args.episodes, args.seed, Path(args.out))
     return 0
+
+
+def _expert_unavailable(suite) -> str | None:
+    """Why the suite's expert cannot demonstrate its paper tasks here (e.g. an RL expert not yet
+    trained), from the expert's own `unavailable(task)` where it has one."""
+    expert = registry.get("experts", suite.config.expert)
+    check = getattr(expert, "unavailable", None)
+    reasons = {task: check(task) for task in suite.paper_tasks} if check else {}
+    missing = [task for task, reason in reasons.items() if reason]
+    if not missing:
+        return None
+    return f"{len(missing)} of its tasks lack an expert here ({', '.join(missing)}): {reasons[missing[0]]}"
 
 
 def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
@@ -172,7 +199,7 @@ def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
         if not suite.config.paper_groups:
             skipped.append((f"suite {name}", f"not a benchmark of the paper; run it by name (--suite {name})"))
             continue
-        reason = suite.unavailable()
+        reason = suite.unavailable() or _expert_unavailable(suite)
         if reason:
             skipped.append((f"suite {name} ({len(suite.paper_tasks)} tasks)", reason))
         else:
@@ -431,6 +458,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_import_robomimic)
+
+    p = sub.add_parser("expert", help="RL experts (stable-baselines3)")
+    expert = p.add_subparsers(dest="expert_command", required=True)
+    p = expert.add_parser("train", help="train an RL expert on a task's state observation and dense reward")
+    p.add_argument("--suite", required=True)
+    p.add_argument("--task", required=True)
+    p.add_argument("--algo", choices=("ppo", "sac", "tqc"), default="ppo")
+    p.add_argument("--steps", type=_count(1, 10**9), required=True, help="environment steps in all")
+    p.add_argument("--seed", type=_count(0, seeding.MAX_SEED), default=0)
+    p.add_argument("--envs", type=_count(1, 64), default=1, help="vectorised environments (on-policy algorithms)")
+    p.add_argument("--eval-every", type=_count(1, 10**9), default=10_000, help="steps between success measurements")
+    p.add_argument("--eval-episodes", type=_count(1, MAX_EPISODES), default=20)
+    p.add_argument("--out", help="experts root (default: $HARNESS_EXPERTS or experts/trained)")
+    p.add_argument("--restart", action="store_true", help="train afresh over a checkpoint of another config")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_expert_train)
 
     p = sub.add_parser("expert-success", help="expert success rates (no rendering) beside the paper's")
     p.add_argument("--suite", required=True)

@@ -25,7 +25,8 @@ print(json.dumps({"rgb_shape": list(obs["rgb"].shape), "depth_min_m": float(dept
                   "depth_max_m": float(depth.max()), "seconds": time.perf_counter() - t}))
 """
 # One task per suite whose frame the doctor renders; a suite is probed when its package is installed.
-PROBE_TASKS = {"metaworld": ("metaworld", "reach"), "robosuite": ("robosuite", "lift")}
+PROBE_TASKS = {"metaworld": ("metaworld", "reach"), "robosuite": ("robosuite", "lift"),
+               "adroit": ("gymnasium-robotics", "door")}
 
 PACKAGES = ("numpy", "zarr", "torch", "diffusers", "mujoco", "metaworld", "gymnasium", "mani-skill",
             "robosuite", "gymnasium-robotics", "stable-baselines3", "ray")

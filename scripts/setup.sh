@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # Set up a fresh Debian/Ubuntu machine: headless GL packages, a virtual environment in .venv with the
-# CPU build of torch, and this project with its extras (EXTRAS, default "torch,metaworld,robosuite,tensorboard,wandb,ray,stats,dev").
+# CPU build of torch, and this project with its extras (EXTRAS, default "torch,metaworld,robosuite,adroit,rl,tensorboard,wandb,ray,stats,dev").
 # Safe to re-run: it installs only what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-EXTRAS="${EXTRAS:-torch,metaworld,robosuite,tensorboard,wandb,ray,stats,dev}"
+EXTRAS="${EXTRAS:-torch,metaworld,robosuite,adroit,rl,tensorboard,wandb,ray,stats,dev}"
 # GL for headless MuJoCo; LaTeX and poppler so `harness report` tables are compiled and looked at in tests.
 APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 libgles2 texlive-latex-base texlive-latex-recommended
               poppler-utils)

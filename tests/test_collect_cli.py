@@ -121,3 +121,5 @@ def test_doctor_renders_here(capsys):
     assert "GL backend egl     ok" in out
     if importlib.util.find_spec("robosuite"):  # the doctor renders every installed suite
         assert "suite robosuite ok   lift: rendered [64, 64, 3] RGB-D" in out
+    if importlib.util.find_spec("gymnasium_robotics"):
+        assert "suite adroit    ok   door: rendered [64, 64, 3] RGB-D" in out

@@ -128,4 +128,6 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     assert "skipped: benchmark ManiSkill: no suite for it is installed" in output
     # Suites outside the paper are run by name, never by `--suite all`.
     assert "skipped: suite robosuite: not a benchmark of the paper; run it by name (--suite robosuite)" in output
+    # Adroit's RL experts are trained here, not shipped: until they are, the suite says so and is skipped.
+    assert "skipped: suite adroit (3 tasks): 3 of its tasks lack an expert here (door, hammer, pen)" in output
     assert not (tmp_path / "none").exists()

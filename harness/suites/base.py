@@ -50,6 +50,7 @@ class CameraModel:
 # methods of the paper's Table 1, in its order, at the laptop budget.
 TABLE1_POLICIES = ("h3dp", "dp", "dp_depth", "dp3")
 DEFAULT_BUDGET = "cpu"
+SUCCESS_RULES = ("first", "final")
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,9 @@ class SuiteConfig:
     paper_groups: list[str]
     cameras: dict[str, dict[str, Any]] = field(default_factory=dict)
     point_cloud: dict[str, Any] | None = None  # n_points and crop boxes per variant (harness.suites.pointcloud)
+    # When an episode succeeds: "first" ends it at the first success step (Meta-World, robosuite);
+    # "final" runs it to the cap and scores the last step (3D Diffusion Policy's Adroit protocol).
+    success_rule: str = "first"
     # What a simulator is built with beyond the task (robosuite: robot, arm controller, control rate);
     # recorded with the suite config in every run record and in the dataset's attributes.
     simulator_options: dict[str, Any] = field(default_factory=dict)
@@ -108,6 +112,9 @@ class SuiteConfig:
         """A config from its YAML (or its JSON form in a run record)."""
         check_keys(cls, raw, source)
         config = cls(**{**raw, "depth_range_m": tuple(float(x) for x in raw["depth_range_m"])})
+        if config.success_rule not in SUCCESS_RULES:
+            raise HarnessError(f"{source}: success_rule must be one of {', '.join(SUCCESS_RULES)}, "
+                               f"got {config.success_rule!r}")
         for group in config.paper_groups:
             if group not in config.groups:
                 raise HarnessError(f"{source}: paper group {group!r} is not among the groups")
@@ -124,6 +131,7 @@ class SuiteEnv(abc.ABC):
     task: str
     action_dim: int
     max_episode_steps: int
+    success_rule: str = "first"  # the suite config's: see SuiteConfig.success_rule
 
     @abc.abstractmethod
     def reset(self, seed: int) -> dict[str, np.ndarray]:

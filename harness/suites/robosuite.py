@@ -108,7 +108,7 @@ class RobosuiteEnv(SuiteEnv):
         self._env = robosuite.make(
             self._spec.env_name, robots=options["robot"], controller_configs=controller,
             has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=True,
-            control_freq=options["control_freq"], reward_shaping=False,
+            control_freq=options["control_freq"], reward_shaping=True,  # dense reward: what RL experts learn from
             # Our rollout loop owns the episode cap; robosuite's own horizon never ends an episode.
             horizon=10 * config.max_episode_steps, ignore_done=True, hard_reset=False,
             # robosuite draws object sizes (Lift's cube: 2.0-2.2 cm) from env.rng when it builds the

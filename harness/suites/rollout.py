@@ -25,7 +25,8 @@ class Episode:
 
 def run_episode(env: SuiteEnv, act: Actor, seed: int, *, record: tuple[str, ...] = (),
                 max_steps: int | None = None) -> Episode:
-    """Reset with `seed`, act until the first success or the step cap.
+    """Reset with `seed`, act until the first success or the step cap; under the env's "final"
+    success rule, act to the cap and take the last step's success.
 
     Recorded frames pair each observation with the action taken in it (obs_t, a_t); the
     observation after the final action is not recorded.
@@ -42,7 +43,7 @@ def run_episode(env: SuiteEnv, act: Actor, seed: int, *, record: tuple[str, ...]
             episode.frames["action"].append(action)
         obs, success, _ = env.step(action)
         episode.length += 1
-        if success:
-            episode.success = True
+        episode.success = success
+        if success and env.success_rule == "first":
             break
     return episode

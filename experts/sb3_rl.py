@@ -1,0 +1,291 @@
+"""Reinforcement-learning experts: stable-baselines3 (or sb3-contrib) agents trained on a suite's state
+observation with its dense reward, then used by `harness collect` like any other expert.
+
+An expert lives in ``<root>/<suite>/<task>/``: ``expert.zip`` (the best evaluated agent),
+``expert.json`` (algorithm, hyper-parameters, steps, seeds, the measured success curve, provenance),
+``learning_curve.png``, and, while training, ``checkpoint.zip`` + ``checkpoint.json`` (and SAC/TQC's
+replay buffer) to resume from. The root is ``$HARNESS_EXPERTS`` or the repository's ``experts/trained``.
+
+Seeds: training episodes draw layouts from their own range (``RL_SEED_BASE``), disjoint from the
+demonstration and evaluation ranges; the periodic success measurement uses the demonstration seeds
+of --seed 0, the layouts the expert will demonstrate on, which it never trained on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from harness import provenance, seeding
+from harness.atomic import write_json_atomic
+from harness.errors import HarnessError
+from harness.suites.rollout import run_episode
+
+RL_SEED_BASE = 2_000_000_000  # training layouts of RL experts lie in [2e9, 3e9)
+ALGORITHMS = {"ppo": ("stable_baselines3", "PPO"), "sac": ("stable_baselines3", "SAC"), "tqc": ("sb3_contrib", "TQC")}
+ON_POLICY = {"ppo"}
+# Defaults per algorithm (stable-baselines3's, with the wider networks manipulation tasks need).
+HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    "ppo": {"learning_rate": 3e-4, "n_steps": 1024, "batch_size": 256, "n_epochs": 10, "gamma": 0.99,
+            "gae_lambda": 0.95, "ent_coef": 0.0, "net_arch": [256, 256]},
+    "sac": {"learning_rate": 3e-4, "buffer_size": 1_000_000, "batch_size": 256, "gamma": 0.99, "tau": 0.005,
+            "learning_starts": 1000, "net_arch": [256, 256]},
+    "tqc": {"learning_rate": 3e-4, "buffer_size": 1_000_000, "batch_size": 256, "gamma": 0.99, "tau": 0.005,
+            "learning_starts": 1000, "net_arch": [256, 256]},
+}
+
+
+def experts_root() -> Path:
+    return Path(os.environ.get("HARNESS_EXPERTS", provenance.REPO_ROOT / "experts" / "trained"))
+
+
+def _algorithm_class(algo: str):
+    if algo not in ALGORITHMS:
+        raise HarnessError(f"unknown algorithm {algo!r}; known: {', '.join(ALGORITHMS)}")
+    module, name = ALGORITHMS[algo]
+    try:
+        return getattr(__import__(module, fromlist=[name]), name)
+    except ImportError as exc:
+        raise HarnessError(f"{module} is not installed ({exc}); install it with: pip install -e '.[rl]'") from exc
+
+
+@dataclass(frozen=True)
+class RLTrainingConfig:
+    suite: str
+    task: str
+    algo: str
+    steps: int
+    seed: int = 0
+    n_envs: int = 1
+    eval_every: int = 10_000
+    eval_episodes: int = 20
+    hyperparameters: dict[str, Any] = field(default_factory=dict)
+
+    def resolved_hyperparameters(self) -> dict[str, Any]:
+        return {**HYPERPARAMETERS[self.algo], **self.hyperparameters}
+
+    def same_run(self) -> dict[str, Any]:
+        """What must match for a checkpoint to be resumed (the step target may grow)."""
+        values = dataclasses.asdict(self)
+        values.pop("steps")
+        return values
+
+
+def _state_env(suite, task: str, first_seed: int):
+    """One suite env as a gymnasium env on its state vector, each episode a fresh layout."""
+    import gymnasium
+
+    class SuiteStateEnv(gymnasium.Env):
+        def __init__(self):
+            self.env = suite.make_env(task, render=False)
+            state = self.env.reset(first_seed)["state"]
+            self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, state.shape, np.float32)
+            self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.env.action_dim,), np.float32)
+            self._episode, self._t = 0, 0
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self._t = 0
+            obs = self.env.reset(first_seed + self._episode)
+            self._episode += 1
+            return obs["state"].astype(np.float32), {}
+
+        def step(self, action):
+            obs, success, info = self.env.step(action)
+            self._t += 1
+            terminated = success and self.env.success_rule == "first"
+            truncated = self._t >= self.env.max_episode_steps
+            return obs["state"].astype(np.float32), info["reward"], terminated, truncated, {"is_success": success}
+
+        def close(self):
+            self.env.close()
+
+    return SuiteStateEnv()
+
+
+def _vector_env(suite, task: str, config: RLTrainingConfig):
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    # Each env its own block of training layouts: env i starts at RL_SEED_BASE + seed * 1e5 * n_envs ...
+    base = RL_SEED_BASE + config.seed * seeding.EPISODES_PER_SEED * config.n_envs
+    return DummyVecEnv([(lambda i=i: _state_env(suite, task, base + i * seeding.EPISODES_PER_SEED))
+                        for i in range(config.n_envs)])
+
+
+def measure_success(model, suite, task: str, episodes: int, env=None) -> float:
+    """Deterministic success over the demonstration seeds of --seed 0 (held out from RL training)."""
+    env = env or suite.make_env(task, render=False)
+
+    def act(obs):
+        return model.predict(obs["state"].astype(np.float32), deterministic=True)[0]
+
+    wins = sum(run_episode(env, act, seeding.demo_episode_seed(0, i)).success for i in range(episodes))
+    return wins / episodes
+
+
+def _build_model(config: RLTrainingConfig, env):
+    algo_class = _algorithm_class(config.algo)
+    params = config.resolved_hyperparameters()
+    net_arch = params.pop("net_arch")
+    return algo_class("MlpPolicy", env, seed=config.seed, verbose=0, policy_kwargs={"net_arch": net_arch},
+                      device="cpu", **params)
+
+
+def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, *, restart: bool = False,
+                 progress: bool = True) -> dict[str, Any]:
+    """Train (or resume) an RL expert; returns its expert.json record."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    suite.check_task(config.task)
+    algo_class = _algorithm_class(config.algo)
+    if config.algo in ON_POLICY and config.eval_every % config.n_envs:
+        raise HarnessError(f"--eval-every ({config.eval_every}) must be a multiple of --envs ({config.n_envs})")
+    out = Path(out_root or experts_root()) / suite.name / config.task
+    checkpoint, state_path = out / "checkpoint.zip", out / "checkpoint.json"
+    buffer_path = out / "replay_buffer.pkl"
+    # One torch thread per learner: with two, PPO ran 7x slower on this 2-core machine (simulators.md).
+    torch.set_num_threads(1)
+    env = _vector_env(suite, config.task, config)
+    state: dict[str, Any] = {"steps_done": 0, "curve": [], "seconds": 0.0, "best_success": -1.0}
+    if state_path.exists() and not restart:
+        previous = json.loads(state_path.read_text())
+        if previous["config"] != config.same_run():
+            changed = sorted(k for k in config.same_run() if previous["config"].get(k) != config.same_run()[k])
+            raise HarnessError(f"{out} holds an expert in training under another config ({', '.join(changed)}); "
+                               "pass --restart to train it afresh")
+        state = previous["state"]
+        model = algo_class.load(checkpoint, env=env, device="cpu")
+        if buffer_path.exists():
+            model.load_replay_buffer(buffer_path)
+        if progress:
+            print(f"resumed {out} at step {state['steps_done']}")
+    else:
+        model = _build_model(config, env)
+    out.mkdir(parents=True, exist_ok=True)
+    eval_env = suite.make_env(config.task, render=False)
+    started = time.perf_counter()
+
+    def save_checkpoint() -> None:
+        state["seconds"] += time.perf_counter() - started_segment[0]
+        started_segment[0] = time.perf_counter()
+        model.save(out / "checkpoint.tmp.zip")
+        os.replace(out / "checkpoint.tmp.zip", checkpoint)
+        if hasattr(model, "save_replay_buffer"):
+            model.save_replay_buffer(out / "replay_buffer.tmp.pkl")
+            os.replace(out / "replay_buffer.tmp.pkl", buffer_path)
+        write_json_atomic(state_path, {"config": config.same_run(), "state": state})
+
+    started_segment = [started]
+    bar = tqdm(total=config.steps, initial=state["steps_done"], desc=f"{config.algo} {config.task}",
+               unit="step", disable=not progress)
+
+    class Progress(BaseCallback):
+        def _on_step(self) -> bool:
+            state["steps_done"] = int(self.num_timesteps)
+            bar.update(self.training_env.num_envs)
+            if state["steps_done"] % config.eval_every < self.training_env.num_envs:
+                success = measure_success(self.model, suite, config.task, config.eval_episodes, eval_env)
+                state["curve"].append({"steps": state["steps_done"], "success": success})
+                bar.set_postfix(success=f"{100 * success:.0f}%")
+                if success > state["best_success"]:
+                    state["best_success"] = success
+                    self.model.save(out / "expert.tmp.zip")
+                    os.replace(out / "expert.tmp.zip", out / "expert.zip")
+                save_checkpoint()
+            return True
+
+    remaining = config.steps - state["steps_done"]
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=False, progress_bar=False)
+    finally:
+        bar.close()
+        env.close()
+    if not state["curve"] or state["curve"][-1]["steps"] != state["steps_done"]:
+        success = measure_success(model, suite, config.task, config.eval_episodes, eval_env)
+        state["curve"].append({"steps": state["steps_done"], "success": success})
+        if success > state["best_success"]:
+            state["best_success"] = success
+            model.save(out / "expert.zip")
+        save_checkpoint()
+    eval_env.close()
+    record = {
+        "suite": suite.name, "task": config.task, "algorithm": config.algo, "config": dataclasses.asdict(config),
+        "hyperparameters": config.resolved_hyperparameters(), "steps": state["steps_done"],
+        "training_seeds": f"episode layouts from {RL_SEED_BASE} + seed * {seeding.EPISODES_PER_SEED} * n_envs on",
+        "evaluation_seeds": f"demo_episode_seed(0, i), i < {config.eval_episodes}",
+        "success_curve": state["curve"], "success": state["best_success"], "train_seconds": state["seconds"],
+        "simulator_versions": suite.versions(), "provenance": provenance.environment(),
+        "reproduce": (f"harness expert train --suite {suite.name} --task {config.task} --algo {config.algo} "
+                      f"--steps {config.steps} --seed {config.seed} --envs {config.n_envs} "
+                      f"--eval-every {config.eval_every} --eval-episodes {config.eval_episodes}"),
+    }
+    write_json_atomic(out / "expert.json", record)
+    _plot_curve(record, out / "learning_curve.png")
+    return record
+
+
+def _plot_curve(record: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [point["steps"] for point in record["success_curve"]]
+    success = [100 * point["success"] for point in record["success_curve"]]
+    figure, axis = plt.subplots(figsize=(5, 3.2))
+    axis.plot(steps, success, marker="o")
+    axis.set(xlabel="environment steps", ylabel="success (%)", ylim=(-2, 102),
+             title=f"{record['algorithm'].upper()} expert, {record['suite']} {record['task']}")
+    axis.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+class RLExpert:
+    """A trained RL expert of one suite: acts on the state vector, deterministically."""
+
+    kind = "rl"
+    suite_name: str = ""
+
+    @classmethod
+    def unavailable(cls, task: str) -> str | None:
+        directory = experts_root() / cls.suite_name / task
+        if (directory / "expert.json").exists():
+            return None
+        return (f"no trained RL expert for {cls.suite_name}/{task} in {directory.parent.parent}; train one with "
+                f"`harness expert train --suite {cls.suite_name} --task {task} --algo ppo --steps N` "
+                "(or set HARNESS_EXPERTS)")
+
+    def __init__(self, task: str):
+        reason = self.unavailable(task)
+        if reason:
+            raise HarnessError(reason)
+        directory = experts_root() / self.suite_name / task
+        self.record = json.loads((directory / "expert.json").read_text())
+        self._model = _algorithm_class(self.record["algorithm"]).load(directory / "expert.zip", device="cpu")
+
+    def reset(self) -> None:
+        """The agent's policy is a function of the current state."""
+
+    def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        return self._model.predict(obs["state"].astype(np.float32), deterministic=True)[0].astype(np.float32)
+
+
+def _suite_expert(name: str) -> type[RLExpert]:
+    return type(f"{name.capitalize()}RLExpert", (RLExpert,), {"suite_name": name, "suites": (name,)})
+
+
+AdroitRLExpert = _suite_expert("adroit")
+MetaWorldRLExpert = _suite_expert("metaworld")
+RobosuiteRLExpert = _suite_expert("robosuite")

@@ -1,0 +1,174 @@
+"""Adroit (gymnasium-robotics 1.4, MuJoCo): the 24-DoF Shadow hand on Door, Hammer, Pen and Relocate,
+RGB and metric depth from one camera.
+
+Rendering goes through the same `MujocoRGBDCamera` as the other MuJoCo suites (gymnasium-robotics'
+own renderer gives depth as a [0, 1] z-buffer). Layouts: gymnasium's ``reset(seed=)`` reseeds the
+env's generator, from which the task draws the door, nail, pen goal or object placement, so a layout
+is a function of the episode seed alone.
+
+Success follows the protocol the paper follows for Adroit, 3D Diffusion Policy's runner: every
+episode runs its full length and counts as a success when the goal is achieved at its last step
+(`info["success"]`: door opened past 1.35 rad, nail driven in, pen aligned with its goal, object at
+its target; the criteria of the original Adroit tasks). The suite config's ``success_rule: final``
+tells the rollout loop so.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+from dataclasses import dataclass
+from importlib.metadata import version
+from typing import Any
+
+import numpy as np
+
+from harness import gl
+from harness.budgets import native_image_size
+from harness.errors import HarnessError
+from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
+from harness.suites.mujoco_camera import MujocoRGBDCamera, fixed_camera_model
+from harness.suites.pointcloud import PointCloudSpec, point_clouds
+
+
+@dataclass(frozen=True)
+class AdroitTask:
+    env_id: str
+
+
+TASKS = {
+    "door": AdroitTask("AdroitHandDoor-v1"),
+    "hammer": AdroitTask("AdroitHandHammer-v1"),
+    "pen": AdroitTask("AdroitHandPen-v1"),
+    "relocate": AdroitTask("AdroitHandRelocate-v1"),
+}
+
+
+def import_adroit():
+    gl.ensure_backend()
+    try:
+        import gymnasium as gym
+        # At import it prints that the Dense variants' rewards changed in 1.2.1 (the version recorded
+        # with every dataset and expert says which rewards an RL expert learnt from).
+        with contextlib.redirect_stderr(io.StringIO()):
+            import gymnasium_robotics
+    except ImportError as exc:
+        raise HarnessError(
+            f"gymnasium-robotics is not installed ({exc}); install it with: pip install -e '.[adroit]'") from exc
+    except Exception as exc:  # MuJoCo raises a plain RuntimeError/AttributeError for a bad GL backend
+        raise HarnessError(
+            f"MuJoCo failed to load with MUJOCO_GL={gl.ensure_backend()} ({exc}); run `harness doctor`") from exc
+    gym.register_envs(gymnasium_robotics)
+    return gym
+
+
+class AdroitEnv(SuiteEnv):
+    def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int], camera: str):
+        import mujoco
+
+        gym = import_adroit()
+        self.task = task
+        self.max_episode_steps = config.max_episode_steps
+        self.success_rule = config.success_rule
+        # The unwrapped env: our rollout loop owns the episode cap (gymnasium's TimeLimit would too).
+        self._env = gym.make(TASKS[task].env_id).unwrapped
+        self._model, self._data = self._env.model, self._env.data
+        self.action_dim = int(self._env.action_space.shape[0])
+        if not config.shadows:
+            self._model.light_castshadow[:] = 0
+        self._renderer = None
+        if render:
+            if camera not in config.cameras:
+                raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
+            camera_id = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            if camera_id < 0:
+                raise HarnessError(f"camera {camera!r} is not in the {task} model")
+            self._height, self._width = image_size
+            self._max_depth = config.max_valid_depth_m
+            self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
+            mujoco.mj_forward(self._model, self._data)
+            self._camera_model = fixed_camera_model(self._model, self._data, camera_id, camera,
+                                                    self._height, self._width)
+            try:
+                self._renderer = MujocoRGBDCamera(self._model, self._data, camera_id, self._height, self._width)
+                self._renderer.render()
+            except Exception as exc:
+                raise HarnessError(f"offscreen rendering failed with MUJOCO_GL={gl.ensure_backend()} ({exc}); "
+                                   "run `harness doctor`") from exc
+
+    @property
+    def model(self):
+        """The MuJoCo model (for geometry checks such as ray casts against rendered depth)."""
+        return self._model
+
+    @property
+    def data(self):
+        return self._data
+
+    def reset(self, seed: int) -> dict[str, np.ndarray]:
+        state, _ = self._env.reset(seed=int(seed))
+        return self._observe(state)
+
+    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool, dict[str, Any]]:
+        action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        state, reward, _, _, info = self._env.step(action)
+        return self._observe(state), bool(info["success"]), {**info, "reward": float(reward)}
+
+    def _observe(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        # Proprioception: the hand's (and arm's) joint positions, the first nu entries of qpos in every
+        # Adroit model (the object's joints follow).
+        obs = {"state": np.asarray(state, dtype=np.float64),
+               "proprio": self._data.qpos[:self.action_dim].astype(np.float32)}
+        if self._renderer is not None:
+            rgb, depth = self._renderer.render()
+            depth[depth > self._max_depth] = 0.0
+            obs["rgb"], obs["depth"] = rgb, depth
+            if self._point_clouds is not None:
+                obs.update(point_clouds(depth, self._camera_model, self._point_clouds))
+        return obs
+
+    @property
+    def observation_keys(self) -> tuple[str, ...]:
+        keys = ("proprio", "state")
+        if self._renderer is not None:
+            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
+        return keys
+
+    def camera_model(self) -> CameraModel | None:
+        return self._camera_model if self._renderer is not None else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._env.close()
+
+
+class AdroitSuite(Suite):
+    """Adroit (gymnasium-robotics, MuJoCo): Door, Hammer, Pen (the paper's) and Relocate; RGB-D."""
+
+    config_name = "adroit"
+
+    def __init__(self, config: SuiteConfig | None = None):
+        super().__init__(config)
+        unknown = sorted(set(self.tasks) - set(TASKS))
+        if unknown:
+            raise HarnessError(f"suite {self.name}: no Adroit environment for {', '.join(unknown)}; "
+                               f"known: {', '.join(TASKS)}")
+
+    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
+                 camera: str | None = None) -> AdroitEnv:
+        self.check_task(task)
+        return AdroitEnv(task, self.config, render=render,
+                         image_size=tuple(image_size or native_image_size(self.name)),
+                         camera=camera or self.config.camera)
+
+    def versions(self) -> dict[str, str]:
+        return {pkg: version(pkg) for pkg in ("gymnasium-robotics", "gymnasium", "mujoco")}
+
+    def unavailable(self) -> str | None:
+        try:
+            import_adroit()
+        except HarnessError as exc:
+            return str(exc)
+        return None

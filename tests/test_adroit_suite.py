@@ -1,0 +1,114 @@
+"""Adroit suite: metric depth, seeding, the final-step success rule; RL experts trained with
+stable-baselines3 (tiny budgets: the code path, not an expert's quality)."""
+
+import json
+
+import numpy as np
+import pytest
+from helpers import ray_depths
+
+pytestmark = pytest.mark.sim
+
+pytest.importorskip("gymnasium_robotics")
+
+
+@pytest.fixture(scope="module")
+def suite():
+    from harness import registry
+
+    return registry.get("suites", "adroit")()
+
+
+@pytest.fixture(scope="module")
+def door(suite):
+    env = suite.make_env("door", image_size=(84, 84))
+    yield env
+    env.close()
+
+
+def test_observations_and_metric_depth(door):
+    obs = door.reset(4)
+    assert obs["rgb"].shape == (84, 84, 3) and obs["depth"].shape == (84, 84)
+    assert obs["state"].shape == (39,) and obs["proprio"].shape == (28,) and door.action_dim == 28
+    np.testing.assert_allclose(obs["proprio"], door.data.qpos[:28], atol=1e-6)
+    camera = door.camera_model()
+    rng = np.random.default_rng(0)
+    pixels = np.stack([rng.integers(2, 82, 300), rng.integers(2, 82, 300)], axis=1)
+    truth = ray_depths(door, camera, pixels)
+    rendered = obs["depth"][pixels[:, 1], pixels[:, 0]]
+    assert np.mean(np.isfinite(truth) == (rendered > 0)) > 0.99
+    valid = np.isfinite(truth) & (rendered > 0)
+    error = np.abs(rendered[valid] - truth[valid])
+    assert valid.mean() > 0.5 and np.median(error) < 1e-4 and np.mean(error < 1e-3) > 0.95
+
+
+def test_layout_is_a_function_of_the_seed_alone(door):
+    first = door.reset(21)
+    door.reset(22)
+    for _ in range(5):
+        door.step(np.ones(28))
+    again = door.reset(21)
+    np.testing.assert_array_equal(first["state"], again["state"])
+    np.testing.assert_array_equal(first["rgb"], again["rgb"])
+    assert not np.allclose(door.reset(22)["state"], first["state"])
+
+
+def _door_setter(door, open_from: int, open_until: int):
+    """An actor that holds still and, between two steps, sets the door's hinge open (the simulator's
+    own success check then decides)."""
+    hinge = door.model.jnt_qposadr[door.model.joint("door_hinge").id]
+    step = {"t": 0}
+
+    def act(obs):
+        door.data.qpos[hinge] = 1.5 if open_from <= step["t"] < open_until else 0.0
+        step["t"] += 1
+        return np.zeros(28)
+
+    return act
+
+
+def test_episodes_run_to_the_cap_and_score_the_last_step(door):
+    from harness.suites.rollout import run_episode
+
+    assert door.success_rule == "final" and door.max_episode_steps == 200
+    opened_then_closed = run_episode(door, _door_setter(door, 5, 150), seed=1)
+    assert opened_then_closed.length == 200 and not opened_then_closed.success
+    open_at_the_end = run_episode(door, _door_setter(door, 150, 10**6), seed=1)
+    assert open_at_the_end.length == 200 and open_at_the_end.success
+
+
+def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, monkeypatch, capsys):
+    from experts.sb3_rl import RLTrainingConfig, train_expert
+    from harness import registry
+    from harness.cli import main
+    from harness.data.collect import expert_success, make_expert
+
+    config = RLTrainingConfig("adroit", "door", "ppo", steps=1024, eval_every=512, eval_episodes=2,
+                              hyperparameters={"n_steps": 512, "batch_size": 128, "n_epochs": 1})
+    record = train_expert(suite, config, tmp_path, progress=False)
+    folder = tmp_path / "adroit" / "door"
+    assert [point["steps"] for point in record["success_curve"]] == [512, 1024]
+    assert record["steps"] == 1024 and record["algorithm"] == "ppo"
+    assert record["hyperparameters"]["n_steps"] == 512 and "code_sha" in record["provenance"]
+    assert (folder / "learning_curve.png").stat().st_size > 0 and (folder / "expert.zip").exists()
+    # Resumable: a larger step target continues from the checkpoint, another config is refused.
+    longer = train_expert(suite, RLTrainingConfig(**{**config.__dict__, "steps": 1536}), tmp_path)
+    assert "resumed" in capsys.readouterr().out and longer["steps"] == 1536
+    assert [point["steps"] for point in longer["success_curve"]] == [512, 1024, 1536]
+    other = RLTrainingConfig(**{**config.__dict__, "steps": 2048, "seed": 1})
+    with pytest.raises(Exception, match="under another config \\(seed\\)"):
+        train_expert(suite, other, tmp_path, progress=False)
+    # The registered expert loads it and acts; collection measures it like a scripted one.
+    monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path))
+    name, expert = make_expert(suite, "adroit-rl", "door")
+    assert expert.act(suite.make_env("door", render=False).reset(0)).shape == (28,)
+    stats = expert_success(suite, "door", attempts=2, seed=0, expert_name="adroit-rl")
+    assert stats.attempts == 2
+    assert json.loads((folder / "expert.json").read_text())["steps"] == 1536
+    assert registry.get("experts", "adroit-rl").suites == ("adroit",)
+    # An expert that was never trained is one clear line.
+    monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path / "none"))
+    assert main(["collect", "--suite", "adroit", "--task", "hammer", "--episodes", "1", "--expert", "adroit-rl",
+                 "--out", str(tmp_path / "demos.zarr")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no trained RL expert for adroit/hammer" in err[0] and "harness expert train" in err[0]
