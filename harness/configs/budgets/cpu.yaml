@@ -54,11 +54,14 @@ defaults:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites:
   # robosuite (not in the paper): Diffusion Policy's robomimic horizons, T_o 2, T_a 8, T_p 16.
-  # Episodes stop at 200 steps instead of the suite's 400: the scripted Lift demos take ~40, and a
-  # failing episode renders at ~18 frames/s here, so 400 would spend ~40 min of each run on failures.
+  # The scripted demos are short (Lift ~40 steps: 30 demos make 15 batches an epoch), so 150 epochs
+  # (2,250 steps, about the Meta-World runs' count) with an evaluation every 15. Episodes stop at 120
+  # steps instead of the suite's 400 (3x a Lift demo): a failing episode renders at ~18 frames/s
+  # here, and 400 would spend most of a run on failures.
   robosuite:
     horizons: {obs: 2, action: 8, pred: 16}
-    eval: {max_episode_steps: 200}
+    train: {epochs: 150, eval_every_epochs: 15, checkpoint_every_epochs: 15}
+    eval: {max_episode_steps: 120}
 # A training job trains and runs its 2 evaluation workers: both cores of a laptop.
 resources:
   train: {cpus: 2}
