@@ -283,7 +283,8 @@ class RLExpert:
 
 
 def _suite_expert(name: str) -> type[RLExpert]:
-    return type(f"{name.capitalize()}RLExpert", (RLExpert,), {"suite_name": name, "suites": (name,)})
+    doc = f"A stable-baselines3 agent trained on a {name} task's state (harness expert train)."
+    return type(f"{name.capitalize()}RLExpert", (RLExpert,), {"suite_name": name, "suites": (name,), "__doc__": doc})
 
 
 AdroitRLExpert = _suite_expert("adroit")
