@@ -283,7 +283,7 @@ class RLExpert:
 
 
 def _suite_expert(name: str) -> type[RLExpert]:
-    doc = f"A stable-baselines3 agent trained on a {name} task's state (harness expert train)."
+    doc = f"A stable-baselines3 agent trained on the state of a task of the {name} suite (harness expert train)."
     return type(f"{name.capitalize()}RLExpert", (RLExpert,), {"suite_name": name, "suites": (name,), "__doc__": doc})
 
 
