@@ -76,3 +76,11 @@ def ray_depths(env, camera, pixels, visible_groups=(0, 1, 2)):
         distance = mujoco.mj_ray(env.model, env.data, origin, direction / length, geomgroup, 1, -1, geom)
         depths.append(distance / length if distance >= 0 else np.nan)  # distance/|ray| = z
     return np.array(depths)
+
+
+def rendered_and_ray_cast_depths(env, depth, n=300, seed=0, visible_groups=(0, 1, 2)):
+    """Rendered depth and ray-cast truth at n random pixels (2 px from the border) of one frame."""
+    height, width = depth.shape
+    rng = np.random.default_rng(seed)
+    pixels = np.stack([rng.integers(2, width - 2, n), rng.integers(2, height - 2, n)], axis=1)
+    return depth[pixels[:, 1], pixels[:, 0]], ray_depths(env, env.camera_model(), pixels, visible_groups)

@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from helpers import ray_depths
+from helpers import rendered_and_ray_cast_depths
 
 pytestmark = pytest.mark.sim
 
@@ -31,11 +31,7 @@ def test_observations_and_metric_depth(door):
     assert obs["rgb"].shape == (84, 84, 3) and obs["depth"].shape == (84, 84)
     assert obs["state"].shape == (39,) and obs["proprio"].shape == (28,) and door.action_dim == 28
     np.testing.assert_allclose(obs["proprio"], door.data.qpos[:28], atol=1e-6)
-    camera = door.camera_model()
-    rng = np.random.default_rng(0)
-    pixels = np.stack([rng.integers(2, 82, 300), rng.integers(2, 82, 300)], axis=1)
-    truth = ray_depths(door, camera, pixels)
-    rendered = obs["depth"][pixels[:, 1], pixels[:, 0]]
+    rendered, truth = rendered_and_ray_cast_depths(door, obs["depth"])
     assert np.mean(np.isfinite(truth) == (rendered > 0)) > 0.99
     valid = np.isfinite(truth) & (rendered > 0)
     error = np.abs(rendered[valid] - truth[valid])

@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from helpers import ray_depths
+from helpers import ray_depths, rendered_and_ray_cast_depths
 
 pytestmark = pytest.mark.sim
 
@@ -26,11 +26,7 @@ def test_observation_shapes_and_types(env):
 def test_depth_is_metric_and_camera_model_matches_geometry(env):
     env.reset(5)
     obs, _, _ = env.step(np.zeros(4))
-    camera = env.camera_model()
-    rng = np.random.default_rng(0)
-    pixels = np.stack([rng.integers(2, 126, 300), rng.integers(2, 94, 300)], axis=1)
-    truth = ray_depths(env, camera, pixels)
-    rendered = obs["depth"][pixels[:, 1], pixels[:, 0]]
+    rendered, truth = rendered_and_ray_cast_depths(env, obs["depth"])
     hit = np.isfinite(truth)
     # A pixel reads 0 ("no return") exactly where its ray leaves the scene.
     assert np.mean(hit == (rendered > 0)) > 0.99

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from helpers import ray_depths
+from helpers import rendered_and_ray_cast_depths
 
 pytestmark = pytest.mark.sim
 
@@ -58,11 +58,7 @@ def test_depth_is_metric_against_ray_casts_of_the_visual_meshes(lift):
 
     lift.reset(5)
     obs, _, _ = lift.step(np.zeros(7))
-    camera = lift.camera_model()
-    rng = np.random.default_rng(0)
-    pixels = np.stack([rng.integers(2, 126, 300), rng.integers(2, 94, 300)], axis=1)
-    truth = ray_depths(lift, camera, pixels, VISIBLE_GEOM_GROUPS)
-    rendered = obs["depth"][pixels[:, 1], pixels[:, 0]]
+    rendered, truth = rendered_and_ray_cast_depths(lift, obs["depth"], visible_groups=VISIBLE_GEOM_GROUPS)
     valid = np.isfinite(truth) & (rendered > 0)
     assert valid.mean() > 0.9
     error = np.abs(rendered[valid] - truth[valid])

@@ -26,9 +26,8 @@ import numpy as np
 from harness import gl
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
-from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
-from harness.suites.mujoco_camera import MujocoRGBDCamera, fixed_camera_model
-from harness.suites.pointcloud import PointCloudSpec, point_clouds
+from harness.suites.base import Suite, SuiteConfig
+from harness.suites.mujoco_camera import MujocoSuiteEnv
 
 
 @dataclass(frozen=True)
@@ -62,48 +61,15 @@ def import_adroit():
     return gym
 
 
-class AdroitEnv(SuiteEnv):
+class AdroitEnv(MujocoSuiteEnv):
     def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int], camera: str):
-        import mujoco
 
         gym = import_adroit()
-        self.task = task
-        self.max_episode_steps = config.max_episode_steps
-        self.success_rule = config.success_rule
         # The unwrapped env: our rollout loop owns the episode cap (gymnasium's TimeLimit would too).
         self._env = gym.make(TASKS[task].env_id).unwrapped
-        self._model, self._data = self._env.model, self._env.data
         self.action_dim = int(self._env.action_space.shape[0])
-        if not config.shadows:
-            self._model.light_castshadow[:] = 0
-        self._renderer = None
-        if render:
-            if camera not in config.cameras:
-                raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
-            camera_id = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-            if camera_id < 0:
-                raise HarnessError(f"camera {camera!r} is not in the {task} model")
-            self._height, self._width = image_size
-            self._max_depth = config.max_valid_depth_m
-            self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
-            mujoco.mj_forward(self._model, self._data)
-            self._camera_model = fixed_camera_model(self._model, self._data, camera_id, camera,
-                                                    self._height, self._width)
-            try:
-                self._renderer = MujocoRGBDCamera(self._model, self._data, camera_id, self._height, self._width)
-                self._renderer.render()
-            except Exception as exc:
-                raise HarnessError(f"offscreen rendering failed with MUJOCO_GL={gl.ensure_backend()} ({exc}); "
-                                   "run `harness doctor`") from exc
-
-    @property
-    def model(self):
-        """The MuJoCo model (for geometry checks such as ray casts against rendered depth)."""
-        return self._model
-
-    @property
-    def data(self):
-        return self._data
+        self._init_mujoco(self._env.model, self._env.data, config, task, render=render, camera=camera,
+                          image_size=image_size)
 
     def reset(self, seed: int) -> dict[str, np.ndarray]:
         state, _ = self._env.reset(seed=int(seed))
@@ -117,31 +83,8 @@ class AdroitEnv(SuiteEnv):
     def _observe(self, state: np.ndarray) -> dict[str, np.ndarray]:
         # Proprioception: the hand's (and arm's) joint positions, the first nu entries of qpos in every
         # Adroit model (the object's joints follow).
-        obs = {"state": np.asarray(state, dtype=np.float64),
-               "proprio": self._data.qpos[:self.action_dim].astype(np.float32)}
-        if self._renderer is not None:
-            rgb, depth = self._renderer.render()
-            depth[depth > self._max_depth] = 0.0
-            obs["rgb"], obs["depth"] = rgb, depth
-            if self._point_clouds is not None:
-                obs.update(point_clouds(depth, self._camera_model, self._point_clouds))
-        return obs
-
-    @property
-    def observation_keys(self) -> tuple[str, ...]:
-        keys = ("proprio", "state")
-        if self._renderer is not None:
-            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
-        return keys
-
-    def camera_model(self) -> CameraModel | None:
-        return self._camera_model if self._renderer is not None else None
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self._env.close()
+        return self._with_frame({"state": np.asarray(state, dtype=np.float64),
+                                 "proprio": self._data.qpos[:self.action_dim].astype(np.float32)})
 
 
 class AdroitSuite(Suite):

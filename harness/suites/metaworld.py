@@ -16,9 +16,8 @@ import numpy as np
 from harness import gl
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
-from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
-from harness.suites.mujoco_camera import MujocoRGBDCamera, fixed_camera_model
-from harness.suites.pointcloud import PointCloudSpec, point_clouds
+from harness.suites.base import Suite, SuiteConfig
+from harness.suites.mujoco_camera import MujocoSuiteEnv
 
 # The first 4 entries of Meta-World's observation: end-effector xyz and gripper opening.
 PROPRIO_DIM = 4
@@ -41,62 +40,20 @@ def import_metaworld():
     return mujoco, ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
 
-class MetaWorldEnv(SuiteEnv):
+class MetaWorldEnv(MujocoSuiteEnv):
     action_dim = 4
 
     def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int],
                  camera: str):
         mujoco, env_classes = import_metaworld()
         self._mujoco = mujoco
-        self.task = task
-        self.max_episode_steps = config.max_episode_steps
         self._env = env_classes[f"{task}-v3-goal-observable"](seed=0)
         self._env._freeze_rand_vec = False
         self._env.seeded_rand_vec = True
         # Meta-World raises if stepped past max_path_length; our cap is its cap.
         self._env.max_path_length = config.max_episode_steps
-        model = self._env.model
-        if not config.shadows:
-            model.light_castshadow[:] = 0
-        self._renderer = None
-        self._camera_name = camera
-        self._camera_id = -1
-        if render:
-            if camera not in config.cameras:
-                raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
-            spec = config.cameras[camera]
-            # A camera entry may name the XML camera it moves (`model_camera`) and its new position
-            # (`pos`), e.g. 3D Diffusion Policy's placement of corner2.
-            model_camera = spec.get("model_camera", camera)
-            self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, model_camera)
-            if self._camera_id < 0:
-                raise HarnessError(f"camera {model_camera!r} is not in the {task} model")
-            if "pos" in spec:
-                model.cam_pos[self._camera_id] = np.asarray(spec["pos"], dtype=np.float64)
-            self._rotate_180 = bool(spec.get("rotate_180", False))
-            self._height, self._width = image_size
-            self._max_depth = config.max_valid_depth_m
-            self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
-            mujoco.mj_forward(model, self._env.data)
-            self._camera_model = fixed_camera_model(model, self._env.data, self._camera_id, camera, self._height,
-                                                    self._width, rotate_180=self._rotate_180)  # fixed: once
-            try:
-                self._renderer = MujocoRGBDCamera(model, self._env.data, self._camera_id,
-                                                  self._height, self._width)
-                self._renderer.render()
-            except Exception as exc:
-                raise HarnessError(
-                    f"offscreen rendering failed with MUJOCO_GL={gl.ensure_backend()} ({exc}); "
-                    "run `harness doctor`") from exc
-
-    @property
-    def model(self):
-        """The MuJoCo model (for geometry checks such as ray casts against rendered depth)."""
-        return self._env.model
-
-    @property
-    def data(self):
-        return self._env.data
+        self._init_mujoco(self._env.model, self._env.data, config, task, render=render, camera=camera,
+                          image_size=image_size)
 
     def reset(self, seed: int) -> dict[str, np.ndarray]:
         self._mujoco.mj_resetData(self._env.model, self._env.data)
@@ -111,33 +68,7 @@ class MetaWorldEnv(SuiteEnv):
         return self._observe(state), bool(info["success"]), info
 
     def _observe(self, state: np.ndarray) -> dict[str, np.ndarray]:
-        obs = {"state": state.astype(np.float64), "proprio": state[:PROPRIO_DIM].astype(np.float32)}
-        if self._renderer is not None:
-            rgb, depth = self._renderer.render()
-            depth[depth > self._max_depth] = 0.0
-            if self._rotate_180:
-                rgb, depth = rgb[::-1, ::-1], depth[::-1, ::-1]
-            obs["rgb"] = np.ascontiguousarray(rgb)
-            obs["depth"] = np.ascontiguousarray(depth)
-            if self._point_clouds is not None:
-                obs.update(point_clouds(obs["depth"], self._camera_model, self._point_clouds))
-        return obs
-
-    @property
-    def observation_keys(self) -> tuple[str, ...]:
-        keys = ("proprio", "state")
-        if self._renderer is not None:
-            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
-        return keys
-
-    def camera_model(self) -> CameraModel | None:
-        return self._camera_model if self._renderer is not None else None
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self._env.close()
+        return self._with_frame({"state": state.astype(np.float64), "proprio": state[:PROPRIO_DIM].astype(np.float32)})
 
 
 class MetaWorldSuite(Suite):

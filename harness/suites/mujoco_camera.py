@@ -1,4 +1,5 @@
-"""One-pass RGB + metric depth from a MuJoCo camera, shared by every MuJoCo-based suite.
+"""One-pass RGB + metric depth from a MuJoCo camera, and the env base every MuJoCo-based suite
+(Meta-World, robosuite, Adroit) builds on.
 
 Two details decide whether depth is metric to the millimetre (both checked against MuJoCo ray casts
 in tests/test_metaworld_suite.py):
@@ -15,7 +16,10 @@ import atexit
 
 import numpy as np
 
-from harness.suites.base import CameraModel
+from harness import gl
+from harness.errors import HarnessError
+from harness.suites.base import CameraModel, SuiteConfig, SuiteEnv
+from harness.suites.pointcloud import PointCloudSpec, point_clouds
 
 
 def reversed_zbuffer_to_metres(zbuffer: np.ndarray, near: float, far: float) -> np.ndarray:
@@ -92,3 +96,90 @@ def fixed_camera_model(model, data, camera_id: int, name: str, height: int, widt
     cam_to_world[:3, :3] = rotation
     cam_to_world[:3, 3] = data.cam_xpos[camera_id]
     return CameraModel(name, height, width, intrinsics, cam_to_world)
+
+
+class MujocoSuiteEnv(SuiteEnv):
+    """What every MuJoCo suite env shares: its model and data, one fixed camera's upright RGB and
+    metric depth (0 = no return) with the point clouds of the suite's crops, the observation keys,
+    the camera model, and closing. A subclass wraps its simulator env in ``_env``, calls
+    `_init_mujoco` once, and adds a frame to each observation with `_with_frame`."""
+
+    _renderer: MujocoRGBDCamera | None = None
+
+    def _init_mujoco(self, model, data, config: SuiteConfig, task: str, *, render: bool, camera: str,
+                     image_size: tuple[int, int], visible_geom_groups: tuple[int, ...] | None = None) -> None:
+        import mujoco
+
+        self.task = task
+        self.max_episode_steps = config.max_episode_steps
+        self.success_rule = config.success_rule
+        self._model, self._data = model, data
+        if not config.shadows:
+            model.light_castshadow[:] = 0
+        if not render:
+            return
+        if camera not in config.cameras:
+            raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
+        spec = config.cameras[camera]
+        # A camera entry may name the XML camera it moves (`model_camera`) and its new position
+        # (`pos`), e.g. 3D Diffusion Policy's placement of Meta-World's corner2, and ask for frames
+        # turned upright (`rotate_180`).
+        model_camera = spec.get("model_camera", camera)
+        camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, model_camera)
+        if camera_id < 0:
+            raise HarnessError(f"camera {model_camera!r} is not in the {task} model")
+        if "pos" in spec:
+            model.cam_pos[camera_id] = np.asarray(spec["pos"], dtype=np.float64)
+        self._rotate_180 = bool(spec.get("rotate_180", False))
+        self._max_depth = config.max_valid_depth_m
+        self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
+        height, width = image_size
+        mujoco.mj_forward(model, data)
+        self._camera_model = fixed_camera_model(model, data, camera_id, camera, height, width,
+                                                rotate_180=self._rotate_180)  # a fixed camera: once
+        try:
+            self._renderer = MujocoRGBDCamera(model, data, camera_id, height, width,
+                                              visible_geom_groups=visible_geom_groups)
+            self._renderer.render()
+        except Exception as exc:
+            raise HarnessError(f"offscreen rendering failed with MUJOCO_GL={gl.ensure_backend()} ({exc}); "
+                               "run `harness doctor`") from exc
+
+    @property
+    def model(self):
+        """The MuJoCo model (for geometry checks such as ray casts against rendered depth)."""
+        return self._model
+
+    @property
+    def data(self):
+        return self._data
+
+    def _with_frame(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """obs plus the current frame (rgb, depth, point clouds) when the env renders."""
+        if self._renderer is None:
+            return obs
+        rgb, depth = self._renderer.render()
+        depth[depth > self._max_depth] = 0.0
+        if self._rotate_180:
+            rgb, depth = rgb[::-1, ::-1], depth[::-1, ::-1]
+        obs["rgb"] = np.ascontiguousarray(rgb)
+        obs["depth"] = np.ascontiguousarray(depth)
+        if self._point_clouds is not None:
+            obs.update(point_clouds(obs["depth"], self._camera_model, self._point_clouds))
+        return obs
+
+    @property
+    def observation_keys(self) -> tuple[str, ...]:
+        keys = ("proprio", "state")
+        if self._renderer is not None:
+            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
+        return keys
+
+    def camera_model(self) -> CameraModel | None:
+        return self._camera_model if self._renderer is not None else None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._env.close()

@@ -26,9 +26,8 @@ import numpy as np
 from harness import gl
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
-from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
-from harness.suites.mujoco_camera import MujocoRGBDCamera, fixed_camera_model
-from harness.suites.pointcloud import PointCloudSpec, point_clouds
+from harness.suites.base import Suite, SuiteConfig
+from harness.suites.mujoco_camera import MujocoSuiteEnv
 
 # Proprioception as robomimic's low-dimensional observation has it: end-effector position,
 # quaternion (x, y, z, w) and the two gripper finger joints.
@@ -88,18 +87,15 @@ def import_robosuite():
     return robosuite
 
 
-class RobosuiteEnv(SuiteEnv):
+class RobosuiteEnv(MujocoSuiteEnv):
     action_dim = 7
 
     def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int], camera: str):
         robosuite = import_robosuite()
-        import mujoco
         from robosuite.controllers import load_composite_controller_config
 
         options = config.simulator_options
-        self.task = task
         self._spec = TASKS[task]
-        self.max_episode_steps = config.max_episode_steps
         controller = load_composite_controller_config(robot=options["robot"])
         arm = next(iter(controller["body_parts"].values()))
         if arm["type"] != options["controller"]:
@@ -114,38 +110,8 @@ class RobosuiteEnv(SuiteEnv):
             # robosuite draws object sizes (Lift's cube: 2.0-2.2 cm) from env.rng when it builds the
             # model: a fixed seed makes that model the same in every process.
             seed=MODEL_SEED)
-        self._model, self._data = self._env.sim.model._model, self._env.sim.data._data
-        if not config.shadows:
-            self._model.light_castshadow[:] = 0
-        self._renderer = None
-        if render:
-            if camera not in config.cameras:
-                raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
-            camera_id = mujoco.mj_name2id(self._model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-            if camera_id < 0:
-                raise HarnessError(f"camera {camera!r} is not in the {task} model")
-            self._height, self._width = image_size
-            self._max_depth = config.max_valid_depth_m
-            self._point_clouds = PointCloudSpec.from_config(config.point_cloud) if config.point_cloud else None
-            mujoco.mj_forward(self._model, self._data)
-            self._camera_model = fixed_camera_model(self._model, self._data, camera_id, camera,
-                                                    self._height, self._width)
-            try:
-                self._renderer = MujocoRGBDCamera(self._model, self._data, camera_id, self._height, self._width,
-                                                  visible_geom_groups=VISIBLE_GEOM_GROUPS)
-                self._renderer.render()
-            except Exception as exc:
-                raise HarnessError(f"offscreen rendering failed with MUJOCO_GL={gl.ensure_backend()} ({exc}); "
-                                   "run `harness doctor`") from exc
-
-    @property
-    def model(self):
-        """The MuJoCo model (for geometry checks such as ray casts against rendered depth)."""
-        return self._model
-
-    @property
-    def data(self):
-        return self._data
+        self._init_mujoco(self._env.sim.model._model, self._env.sim.data._data, config, task, render=render,
+                          camera=camera, image_size=image_size, visible_geom_groups=VISIBLE_GEOM_GROUPS)
 
     @property
     def robosuite_env(self):
@@ -172,30 +138,8 @@ class RobosuiteEnv(SuiteEnv):
         def vector(keys):
             return np.concatenate([np.atleast_1d(np.asarray(observation[key], dtype=np.float64)) for key, _ in keys])
 
-        obs = {"state": vector(self._spec.state_keys), "proprio": vector(PROPRIO_KEYS).astype(np.float32)}
-        if self._renderer is not None:
-            rgb, depth = self._renderer.render()
-            depth[depth > self._max_depth] = 0.0
-            obs["rgb"], obs["depth"] = rgb, depth
-            if self._point_clouds is not None:
-                obs.update(point_clouds(depth, self._camera_model, self._point_clouds))
-        return obs
-
-    @property
-    def observation_keys(self) -> tuple[str, ...]:
-        keys = ("proprio", "state")
-        if self._renderer is not None:
-            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
-        return keys
-
-    def camera_model(self) -> CameraModel | None:
-        return self._camera_model if self._renderer is not None else None
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-        self._env.close()
+        return self._with_frame({"state": vector(self._spec.state_keys),
+                                 "proprio": vector(PROPRIO_KEYS).astype(np.float32)})
 
 
 class RobosuiteSuite(Suite):
