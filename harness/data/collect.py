@@ -45,6 +45,26 @@ class CollectResult:
                 f"dataset hash {self.content_hash}")
 
 
+def store_attrs(suite: Suite, task: str, env, image_size: tuple[int, int], **source) -> dict:
+    """What every demo store records of how it was made; `source` says where its episodes came from
+    (an expert and its seeds, or an imported file)."""
+    return {
+        "suite": suite.name, "task": task, "simulator_versions": suite.versions(),
+        "simulator_options": suite.config.simulator_options, **source,
+        "image_size": list(image_size), "max_episode_steps": env.max_episode_steps,
+        "shadows": suite.config.shadows, "point_cloud": suite.config.point_cloud,
+        "provenance": provenance.environment(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def outcome_attrs(env, successes: int, attempts: int) -> dict:
+    """Recorded when a store is committed: the camera it was rendered from and the source's success."""
+    camera_model = env.camera_model()
+    return {"camera": camera_model.to_dict() if camera_model else None, "expert_successes": successes,
+            "expert_attempts": attempts, "expert_success_rate": successes / attempts}
+
+
 def make_expert(suite: Suite, expert_name: str | None, task: str):
     name = expert_name or suite.config.expert
     expert_cls = registry.get("experts", name)
@@ -65,17 +85,9 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
     started = time.perf_counter()
     image_size = tuple(image_size or native_image_size(suite.name))
     env = suite.make_env(task, image_size=image_size, camera=camera)
-    attrs = {
-        "suite": suite.name, "task": task, "simulator_versions": suite.versions(),
-        "simulator_options": suite.config.simulator_options,
-        "expert": name, "expert_kind": getattr(expert, "kind", "unknown"), "seed": seed,
-        "episode_seed_scheme": f"demo_episode_seed(seed, i) = seed * {seeding.EPISODES_PER_SEED} + i",
-        "image_size": list(image_size),
-        "max_episode_steps": env.max_episode_steps, "shadows": suite.config.shadows,
-        "point_cloud": suite.config.point_cloud,
-        "provenance": provenance.environment(),
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
+    attrs = store_attrs(suite, task, env, image_size, expert=name, expert_kind=getattr(expert, "kind", "unknown"),
+                        seed=seed, episode_seed_scheme=f"demo_episode_seed(seed, i) = seed * "
+                                                       f"{seeding.EPISODES_PER_SEED} + i")
     stats = ExpertStats(task, 0, 0)
     try:
         with DemoWriter(out, attrs, overwrite=overwrite) as writer, \
@@ -93,12 +105,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
                     writer.add_episode(episode.arrays(), episode_seed)
                     bar.update(1)
                 bar.set_postfix(attempts=stats.attempts, success=f"{100 * stats.success_rate:.0f}%")
-            camera_model = env.camera_model()
-            content_hash = writer.commit({
-                "camera": camera_model.to_dict() if camera_model else None,
-                "expert_successes": stats.successes, "expert_attempts": stats.attempts,
-                "expert_success_rate": stats.success_rate,
-            })
+            content_hash = writer.commit(outcome_attrs(env, stats.successes, stats.attempts))
             frames = writer.n_frames
     finally:
         env.close()

@@ -15,14 +15,13 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from harness import provenance
 from harness.budgets import native_image_size
+from harness.data.collect import outcome_attrs, store_attrs
 from harness.data.demo_store import DemoWriter, check_output_dir
 from harness.errors import HarnessError
 from harness.suites.base import Suite
@@ -86,17 +85,9 @@ def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = F
     env = suite.make_env(task, image_size=image_size, camera=camera)
     sim = env.robosuite_env.sim
     state_size = 1 + env.model.nq + env.model.nv
-    attrs = {
-        "suite": suite.name, "task": task, "simulator_versions": suite.versions(),
-        "simulator_options": suite.config.simulator_options,
-        "expert": "robomimic-import", "expert_kind": "imported", "source_file": str(path.resolve()),
-        "source_sha256": _sha256(path),
-        "episode_seed_scheme": "the demo's index in the file (layouts come from its recorded states)",
-        "image_size": list(image_size), "max_episode_steps": env.max_episode_steps,
-        "shadows": suite.config.shadows, "point_cloud": suite.config.point_cloud,
-        "provenance": provenance.environment(),
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
+    attrs = store_attrs(suite, task, env, image_size, expert="robomimic-import", expert_kind="imported",
+                        source_file=str(path.resolve()), source_sha256=_sha256(path),
+                        episode_seed_scheme="the demo's index in the file (layouts come from its recorded states)")
     successes = 0
     try:
         with h5py.File(path, "r") as file, DemoWriter(out, attrs, overwrite=overwrite) as writer:
@@ -128,12 +119,7 @@ def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = F
                 successes += int(success)
                 writer.add_episode({**{key: np.stack(values) for key, values in frames.items()},
                                     "action": actions}, index)
-            camera_model = env.camera_model()
-            content_hash = writer.commit({
-                "camera": camera_model.to_dict() if camera_model else None,
-                "expert_successes": successes, "expert_attempts": len(names),
-                "expert_success_rate": successes / len(names),
-            })
+            content_hash = writer.commit(outcome_attrs(env, successes, len(names)))
             frames_total = writer.n_frames
     finally:
         env.close()
