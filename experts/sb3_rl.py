@@ -119,9 +119,8 @@ def _vector_env(suite, task: str, config: RLTrainingConfig):
                         for i in range(config.n_envs)])
 
 
-def measure_success(model, suite, task: str, episodes: int, env=None) -> float:
+def measure_success(model, env, episodes: int) -> float:
     """Deterministic success over the demonstration seeds of --seed 0 (held out from RL training)."""
-    env = env or suite.make_env(task, render=False)
 
     def act(obs):
         return model.predict(obs["state"].astype(np.float32), deterministic=True)[0]
@@ -193,7 +192,7 @@ def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, 
             state["steps_done"] = int(self.num_timesteps)
             bar.update(self.training_env.num_envs)
             if state["steps_done"] % config.eval_every < self.training_env.num_envs:
-                success = measure_success(self.model, suite, config.task, config.eval_episodes, eval_env)
+                success = measure_success(self.model, eval_env, config.eval_episodes)
                 state["curve"].append({"steps": state["steps_done"], "success": success})
                 bar.set_postfix(success=f"{100 * success:.0f}%")
                 if success > state["best_success"]:
@@ -211,7 +210,7 @@ def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, 
         bar.close()
         env.close()
     if not state["curve"] or state["curve"][-1]["steps"] != state["steps_done"]:
-        success = measure_success(model, suite, config.task, config.eval_episodes, eval_env)
+        success = measure_success(model, eval_env, config.eval_episodes)
         state["curve"].append({"steps": state["steps_done"], "success": success})
         if success > state["best_success"]:
             state["best_success"] = success
