@@ -113,13 +113,16 @@ class EvalConfig:
     # k of the per-seed top-k metric; None: the suite's protocol k (Section 4.1.1: 5 on Meta-World).
     # A budget that evaluates too rarely for the protocol's k names a smaller one, never a larger.
     top_k: int | None = None
+    # Episodes a worker runs side by side in lockstep, one batched inference for all of them
+    # (synchronous execution; 1: one episode after another).
+    batch: int = 1
 
     # Settings added after runs were recorded: left out of the JSON form (and so of the config hash)
     # while at their default, so every earlier record keeps its hash.
-    OMITTED_AT_DEFAULT = ("top_k",)
+    OMITTED_AT_DEFAULT = ("top_k", "batch")
 
     def __post_init__(self):
-        _at_least(self, episodes=1, workers=1, videos=0)
+        _at_least(self, episodes=1, workers=1, videos=0, batch=1)
         if self.top_k is not None:
             _at_least(self, top_k=1)
         if self.max_episode_steps is not None:
@@ -154,8 +157,9 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON form; horizons as the budget writes them, so config hashes stay comparable."""
         values = json.loads(json.dumps({**dataclasses.asdict(self), "horizons": self.horizons.to_budget()}))
+        defaults = {f.name: f.default for f in dataclasses.fields(EvalConfig)}
         for key in EvalConfig.OMITTED_AT_DEFAULT:
-            if values["eval"][key] is None:
+            if values["eval"][key] == defaults[key]:
                 del values["eval"][key]
         return values
 

@@ -363,9 +363,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     if args.temporal_ensemble is not None and args.temporal_ensemble < 0:
         raise HarnessError(f"--temporal-ensemble must be >= 0, got {args.temporal_ensemble}")
+    if args.asynchronous and args.batch is not None and args.batch > 1:
+        raise HarnessError("--batch runs episodes in lockstep, which needs synchronous inference; drop --async")
     execution = Execution(asynchronous=args.asynchronous, temporal_ensemble=args.temporal_ensemble)
     evaluate_run(Path(args.run), args.episodes, args.workers, videos=args.videos, execution=execution,
-                 device=args.device)
+                 device=args.device, batch=args.batch)
     return 0
 
 
@@ -518,6 +520,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", required=True, help="a run directory (holds run.json)")
     p.add_argument("--episodes", type=_count(1, MAX_EPISODES), default=20)
     p.add_argument("--workers", type=_count(1, 256), default=None)
+    p.add_argument("--batch", type=_count(1, 256), default=None,
+                   help="episodes a worker runs in lockstep, one batched inference for all (default: the run's "
+                        "eval.batch; synchronous execution only)")
     p.add_argument("--device", type=_device, default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA when present)")
     p.add_argument("--videos", action="store_true", help="write mp4s of the first episodes")
     p.add_argument("--async", dest="asynchronous", action="store_true",

@@ -53,6 +53,19 @@ def test_config_hash_is_stable_and_sensitive():
     assert resolve("cpu", "metaworld", "dp").hash() != resolve("cpu", "metaworld", "dp_depth").hash()
 
 
+def test_eval_settings_added_later_keep_earlier_records_hashes_at_their_default():
+    """The committed cpu records (results/runs) were hashed before eval.batch existed; at its
+    default (1) it stays out of the hash, any other value is in it."""
+    import dataclasses
+
+    config = resolve("cpu", "metaworld", "dp")
+    assert config.eval.batch == 1 and "batch" not in config.to_dict()["eval"]
+    assert config.hash() == "3fab49017dea252c"  # results/runs/metaworld/button-press-topdown/dp/cpu/seed_0
+    batched = dataclasses.replace(config, eval=dataclasses.replace(config.eval, batch=10))
+    assert batched.to_dict()["eval"]["batch"] == 10 and batched.hash() != config.hash()
+    assert resolve("quick", "smoke", "dp").eval.batch == 10
+
+
 def test_bad_budgets(tmp_path):
     with pytest.raises(HarnessError, match="unknown budget"):
         resolve("nope", "metaworld", "dp")

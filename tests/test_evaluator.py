@@ -1,5 +1,6 @@
 """Evaluation is a function of the weights and the episode seeds: the policy's sampling noise in an
-episode comes from that episode's seed, whichever worker runs it and whatever ran before."""
+episode comes from that episode's seed, whichever worker runs it and whatever ran before, also when
+episodes run side by side in lockstep (`eval.batch`)."""
 
 import pytest
 from helpers import require_torch_extra
@@ -48,8 +49,76 @@ def test_an_evaluation_leaves_the_training_stream_as_it_was():
     try:
         torch.manual_seed(3)
         state = torch.random.get_rng_state()
-        results = _run_episodes(env, policy, config, [1_000_000_000, 1_000_000_001], None, 0, SYNC, "cpu")
+        results = _run_episodes([env], policy, config, [1_000_000_000, 1_000_000_001], None, 0, SYNC, "cpu")
         assert torch.equal(torch.random.get_rng_state(), state)
         assert [r["seed"] for r in results] == [1_000_000_000, 1_000_000_001]
     finally:
         env.close()
+
+
+def test_per_row_generators_give_each_row_the_noise_of_its_own_episode():
+    """Lockstep evaluation draws row i's initial noise from a generator seeded with episode i's seed:
+    the same draws as the one-at-a-time path, where the episode's seed seeds the global stream."""
+    from policies.common import diffusion
+
+    config = diffusion.DiffusionConfig(train_timesteps=10, inference_timesteps=10, sampler="ddpm")
+    seeds = [1_000_000_003, 1_000_000_004, 1_000_000_005]
+    captured = []
+
+    def denoiser(actions, steps):
+        captured.append(actions.clone())
+        return torch.zeros_like(actions)
+
+    together = diffusion.sample(denoiser, (3, 4, 2), diffusion.make_scheduler(config), 10,
+                                [torch.Generator().manual_seed(s) for s in seeds])
+    first_noise = captured[0]
+    for row, seed in enumerate(seeds):
+        captured.clear()
+        with episode_rng(seed, "cpu"):
+            alone = diffusion.sample(denoiser, (1, 4, 2), diffusion.make_scheduler(config), 10)
+        assert torch.equal(captured[0][0], first_noise[row])  # a^T
+        assert torch.equal(alone[0], together[row])  # and DDPM's per-step noise
+    with pytest.raises(ValueError, match="2 generators for a batch of 3"):
+        diffusion.sample(denoiser, (3, 4, 2), diffusion.make_scheduler(config), 10,
+                         [torch.Generator(), torch.Generator()])
+
+
+@pytest.mark.sim
+def test_lockstep_evaluation_is_reproducible_keeps_the_seed_order_and_the_training_stream(tmp_path):
+    """Episodes in lockstep groups (eval.batch 3 over 4 seeds: a group of 3, then 1) come back in seed
+    order, the same on a second evaluation, with the caller's random stream untouched; without
+    point clouds computed for an image policy."""
+    import dataclasses
+
+    from helpers import policy_context_for_tests
+
+    from harness import registry
+    from harness.policy_factory import build_policy
+    from harness.suites.base import SuiteConfig
+
+    config = resolve("smoke", "smoke", "dp")
+    config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, batch=3, max_episode_steps=12))
+    suite = registry.get("suites", "metaworld")(SuiteConfig.packaged("smoke"))
+    torch.manual_seed(0)
+    policy = build_policy(config, policy_context_for_tests(config)).eval()
+    envs = []
+    for _ in range(3):
+        env = suite.make_env("button-press-topdown", image_size=tuple(config.image_size), camera=config.camera)
+        env.observe_only(policy.obs_keys)
+        envs.append(env)
+    seeds = [1_000_000_000 + i for i in range(4)]
+    try:
+        assert "point_cloud_ideal" not in envs[0].observation_keys
+        assert "point_cloud_ideal" not in envs[0].reset(seeds[0])
+        torch.manual_seed(3)
+        state = torch.random.get_rng_state()
+        first = _run_episodes(envs, policy, config, seeds, str(tmp_path / "videos"), 1, SYNC, "cpu")
+        assert torch.equal(torch.random.get_rng_state(), state)
+        again = _run_episodes(envs, policy, config, seeds, None, 0, SYNC, "cpu")
+        assert [r["seed"] for r in first] == seeds
+        assert [(r["success"], r["length"]) for r in first] == [(r["success"], r["length"]) for r in again]
+        assert all(r["length"] == 12 for r in first)  # an untrained policy runs to the cap
+        assert [p.name for p in (tmp_path / "videos").iterdir()] == [f"seed_{seeds[0]}_fail.mp4"]
+    finally:
+        for env in envs:
+            env.close()

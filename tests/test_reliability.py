@@ -46,6 +46,8 @@ def dead_pid() -> int:
     (["run", "--suite", "smoke", "--policies", ","], "names no policy"),
     (["eval", "--run", "x", "--episodes", "0"], "--episodes: must be in [1, 100000], got 0"),
     (["eval", "--run", "x", "--episodes", "-2"], "--episodes: must be in [1, 100000], got -2"),
+    (["eval", "--run", "x", "--batch", "0"], "--batch: must be in [1, 256], got 0"),
+    (["eval", "--run", "x", "--async", "--batch", "4"], "--batch runs episodes in lockstep, which needs synchronous"),
     (["collect", "--suite", "smoke", "--task", "reach", "--episodes", "abc", "--out", "x"], "expected an integer"),
     (["run", "--suite", "smoke", "--option", "dp.feature_dim=abc"], "feature_dim should be int, got str 'abc'"),
 ])
@@ -58,6 +60,7 @@ def test_bad_numbers_are_one_error_line_before_any_work(tmp_path, capsys, monkey
 
 @pytest.mark.parametrize("edit, message", [
     (("    episodes: 2", "    episodes: 0"), "eval: episodes must be at least 1, got 0"),
+    (("    episodes: 2", "    episodes: 2\n    batch: 0"), "eval: batch must be at least 1, got 0"),
     (("    epochs: 10 ", "    epochs: -2 "), "train: epochs must be at least 1, got -2"),
     (("    epochs: 10 ", "    epochs: ten "), "train: epochs should be int, got str 'ten'"),
     (("    lr: 3.0e-4", "    lr: 1e-4"), "train: lr should be float, got str '1e-4'"),  # YAML 1.1 reads 1e-4 as text

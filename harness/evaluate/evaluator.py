@@ -21,10 +21,10 @@ from harness import seeding
 from harness.atomic import write_atomic
 from harness.budgets import RunConfig
 from harness.devices import egl_device_for_worker
-from harness.evaluate.executors import SYNC, ChunkActor, Execution
+from harness.evaluate.executors import SYNC, ChunkActor, Execution, predict_chunks
 from harness.runs import RunDir
 from harness.suites.base import Suite
-from harness.suites.rollout import run_episode
+from harness.suites.rollout import EpisodeInProgress, run_episode
 
 
 @dataclass
@@ -54,19 +54,27 @@ def _worker_setup(threads: int, egl_devices: list[str | None]) -> None:
         os.environ["MUJOCO_EGL_DEVICE_ID"] = egl
 
 
-def _build(config: RunConfig, suite: Suite, task: str, context, weights_path: str | None, device: str,
-           policy=None):
+def _make_env(config: RunConfig, suite: Suite, task: str, policy):
     env = suite.make_env(task, image_size=tuple(config.image_size), camera=config.camera)
-    if policy is None:
-        import torch
+    env.observe_only(tuple(policy.obs_keys))
+    return env
 
-        from harness.policy_factory import build_policy
 
-        policy = build_policy(config, context)
-        policy.load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
-        policy.to(device)
-    policy.eval()
-    return env, policy
+def _load_policy(config: RunConfig, context, weights_path: str, device: str):
+    import torch
+
+    from harness.policy_factory import build_policy
+
+    policy = build_policy(config, context)
+    policy.load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
+    return policy.to(device).eval()
+
+
+def _grow(envs: list, count: int, config: RunConfig, suite: Suite, task: str, policy) -> list:
+    """`envs` with at least `count` environments (a lockstep group's), built on first need."""
+    while len(envs) < count:
+        envs.append(_make_env(config, suite, task, policy))
+    return envs
 
 
 @contextlib.contextmanager
@@ -84,11 +92,24 @@ def episode_rng(seed: int, device: str):
         yield
 
 
-def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
-                  execution: Execution, device: str):
-    import time
-
+def _episode_result(episode, seconds: float, video_dir: str | None) -> dict[str, Any]:
     import imageio
+
+    if "rgb" in episode.frames:
+        Path(video_dir).mkdir(parents=True, exist_ok=True)
+        path = Path(video_dir) / f"seed_{episode.seed}_{'success' if episode.success else 'fail'}.mp4"
+        imageio.mimwrite(path, episode.frames["rgb"], fps=20, macro_block_size=1)
+    return {"seed": episode.seed, "success": episode.success, "length": episode.length,
+            "steps_per_second": episode.length / seconds}
+
+
+def _run_episodes(envs: list, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
+                  execution: Execution, device: str) -> list[dict[str, Any]]:
+    """The episodes of `seeds`, one after another in envs[0], or, for synchronous execution with
+    several envs, in lockstep groups of len(envs) (`_run_lockstep`)."""
+    if len(envs) > 1 and not execution.asynchronous:
+        return _run_lockstep(envs, policy, config, seeds, video_dir, videos, device)
+    import time
 
     actor = ChunkActor(policy, config.horizons, execution, device)
     results = []
@@ -98,16 +119,51 @@ def _run_episodes(env, policy, config: RunConfig, seeds: list[int], video_dir: s
         started = time.perf_counter()
         with episode_rng(seed, device):  # around close() too: an asynchronous actor's thread draws until then
             try:
-                episode = run_episode(env, actor, seed, record=record, max_steps=config.eval.max_episode_steps)
+                episode = run_episode(envs[0], actor, seed, record=record, max_steps=config.eval.max_episode_steps)
             finally:
                 actor.close()
-        seconds = time.perf_counter() - started
-        results.append({"seed": seed, "success": episode.success, "length": episode.length,
-                        "steps_per_second": episode.length / seconds})
-        if record:
-            Path(video_dir).mkdir(parents=True, exist_ok=True)
-            path = Path(video_dir) / f"seed_{seed}_{'success' if episode.success else 'fail'}.mp4"
-            imageio.mimwrite(path, episode.frames["rgb"], fps=20, macro_block_size=1)
+        results.append(_episode_result(episode, time.perf_counter() - started, video_dir))
+    return results
+
+
+def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
+                  device: str) -> list[dict[str, Any]]:
+    """Synchronous execution of up to len(envs) episodes side by side: at each step, one batched
+    inference predicts the chunks of every episode that needs one (with T_a fixed, all of them that
+    are still running), as Diffusion Policy's vectorised env runners do. Row i's sampling noise is
+    drawn from a generator seeded with its episode's seed, the same draws the one-at-a-time path
+    makes; batching changes only floating-point rounding (~1e-6 in an action), which a closed loop
+    can amplify, so an outcome depends on the weights, its seed and the evaluation's grouping
+    (`eval.workers`, `eval.batch`), all fixed by the config."""
+    import time
+
+    import torch
+
+    results = []
+    for first in range(0, len(seeds), len(envs)):
+        group = seeds[first:first + len(envs)]
+        actors = [ChunkActor(policy, config.horizons, SYNC, device) for _ in group]
+        for actor in actors:
+            actor.reset()
+        generators = [torch.Generator(device=device).manual_seed(seed) for seed in group]
+        running = [EpisodeInProgress(env, seed, max_steps=config.eval.max_episode_steps,
+                                     record=("rgb",) if video_dir and first + i < videos else ())
+                   for i, (env, seed) in enumerate(zip(envs, group))]
+        started = time.perf_counter()
+        seconds = [0.0] * len(group)
+        with episode_rng(group[0], device):  # a policy drawing from the global stream draws reproducibly
+            while live := [i for i, episode in enumerate(running) if not episode.done]:
+                due = [i for i in live if actors[i].observe(running[i].obs)]
+                if due:
+                    chunks = predict_chunks(policy, [actors[i].window() for i in due], device,
+                                            config.horizons.obs_horizon, [generators[i] for i in due])
+                    for i, chunk in zip(due, chunks, strict=True):
+                        actors[i].add_chunk(chunk)
+                for i in live:
+                    running[i].step(actors[i].next_action())
+                    if running[i].done:
+                        seconds[i] = time.perf_counter() - started
+        results += [_episode_result(episode.episode, s, video_dir) for episode, s in zip(running, seconds)]
     return results
 
 
@@ -117,13 +173,14 @@ def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weight
 
     key = (task, config.hash())
     if _worker.get("key") != key:
-        if "env" in _worker:
-            _worker["env"].close()
-        _worker["env"], _worker["policy"] = _build(config, suite, task, context, weights_path, device)
+        for env in _worker.get("envs", []):
+            env.close()
+        _worker["envs"], _worker["policy"] = [], _load_policy(config, context, weights_path, device)
         _worker["key"] = key
     else:
         _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
-    return _run_episodes(_worker["env"], _worker["policy"], config, seeds, video_dir, videos, execution, device)
+    envs = _grow(_worker["envs"], min(config.eval.batch, len(seeds)), config, suite, task, _worker["policy"])
+    return _run_episodes(envs, _worker["policy"], config, seeds, video_dir, videos, execution, device)
 
 
 class Evaluator:
@@ -142,7 +199,7 @@ class Evaluator:
         self.run_dir = run_dir
         self.workers = max(1, config.eval.workers)
         self._pool: ProcessPoolExecutor | None = None
-        self._local: tuple[Any, Any] | None = None
+        self._local_envs: list = []  # the in-process path's envs (one worker)
 
     def seeds(self, episodes: int) -> list[int]:
         return [seeding.eval_episode_seed(self.seed, i) for i in range(episodes)]
@@ -160,11 +217,9 @@ class Evaluator:
         policy.eval()
         try:
             if self.workers == 1:
-                if self._local is None:
-                    self._local = _build(self.config, self.suite, self.task, self.context, None, self.device,
-                                         policy=policy)
-                env, _ = self._local
-                results = _run_episodes(env, policy, self.config, seeds, video, videos, self.execution, self.device)
+                envs = _grow(self._local_envs, min(self.config.eval.batch, len(seeds)), self.config, self.suite,
+                             self.task, policy)
+                results = _run_episodes(envs, policy, self.config, seeds, video, videos, self.execution, self.device)
             else:
                 weights = self.run_dir.eval_weights
                 state = policy.state_dict()
@@ -190,6 +245,6 @@ class Evaluator:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
-        if self._local is not None:
-            self._local[0].close()
-            self._local = None
+        for env in self._local_envs:
+            env.close()
+        self._local_envs = []

@@ -39,6 +39,19 @@ class Execution:
 SYNC = Execution()
 
 
+def predict_chunks(policy, windows: list[dict[str, np.ndarray]], device: str, obs_horizon: int,
+                   generators=None) -> list[np.ndarray]:
+    """One batched inference over observation windows -> each window's chunk from its newest frame
+    on (the first T_o - 1 predicted actions belong to the window's past frames). `generators`, one
+    per window, give each row its own sampling noise (None: the global random stream)."""
+    import torch
+
+    batch = {key: torch.from_numpy(np.stack([w[key] for w in windows])).to(device) for key in windows[0]}
+    extra = {} if generators is None else {"generator": generators}
+    chunks = policy.predict_action(batch, **extra).cpu().numpy()
+    return [chunk[obs_horizon - 1:] for chunk in chunks]
+
+
 class ChunkActor:
     """A per-step actor for `run_episode` around a chunk-predicting policy."""
 
@@ -63,15 +76,13 @@ class ChunkActor:
     def _predict(self, window: dict[str, np.ndarray]) -> np.ndarray:
         import time
 
-        import torch
-
         started = time.perf_counter()
-        batch = {key: torch.from_numpy(value)[None].to(self.device) for key, value in window.items()}
-        chunk = self.policy.predict_action(batch)[0].cpu().numpy()
+        chunk = predict_chunks(self.policy, [window], self.device, self.obs_horizon)[0]
         self.inference_seconds.append(time.perf_counter() - started)
-        return chunk[self.obs_horizon - 1:]
+        return chunk
 
-    def _window(self) -> dict[str, np.ndarray]:
+    def window(self) -> dict[str, np.ndarray]:
+        """The observation window a chunk is predicted from (T_o frames, oldest first)."""
         return {key: np.stack([o[key] for o in self.history]) for key in self.policy.obs_keys}
 
     def _work(self) -> None:
@@ -114,14 +125,28 @@ class ChunkActor:
         return [(start, chunk) for start, chunk in self.chunks if start <= self.step < start + self.coverage]
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.observe(obs):
+            self.add_chunk(self._predict(self.window()))
+        elif self.execution.asynchronous:
+            self._act_async()
+        return self.next_action()
+
+    # The synchronous step in three parts, so a lockstep evaluator can predict the chunks of several
+    # episodes in one batch between `observe` and `next_action`.
+    def observe(self, obs: dict[str, np.ndarray]) -> bool:
+        """Take the step's observation; True when synchronous execution needs a new chunk now."""
         if not self.history:  # the first frame repeats, as the window sampler pads episode starts
             self.history.extend([obs] * self.obs_horizon)
         else:
             self.history.append(obs)
-        if self.execution.asynchronous:
-            self._act_async()
-        elif not self.chunks or self.step >= self.chunks[-1][0] + self.action_horizon:
-            self.chunks.append((self.step, self._predict(self._window())))
+        return not self.execution.asynchronous and (
+            not self.chunks or self.step >= self.chunks[-1][0] + self.action_horizon)
+
+    def add_chunk(self, chunk: np.ndarray) -> None:
+        """A chunk predicted from `window()` at this step (its future part, see `predict_chunks`)."""
+        self.chunks.append((self.step, chunk))
+
+    def next_action(self) -> np.ndarray:
         with self._condition:  # the worker appends chunks from its thread
             action = self._combine(self._covering())
             self.step += 1
@@ -130,7 +155,7 @@ class ChunkActor:
 
     def _act_async(self) -> None:
         with self._condition:
-            self._request = (self.step, self._window())
+            self._request = (self.step, self.window())
             self._condition.notify_all()
             if self._worker is None:
                 self._worker = threading.Thread(target=self._work, daemon=True)

@@ -1,5 +1,5 @@
 """`harness eval --run DIR`: evaluate a finished run's weights again (new episode count, videos,
-asynchronous inference, temporal ensembling)."""
+asynchronous inference, temporal ensembling, another lockstep batch)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from harness.runs import load_finished
 
 
 def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
-                 execution: Execution = SYNC, device: str = "auto") -> dict:
+                 execution: Execution = SYNC, device: str = "auto", batch: int | None = None) -> dict:
     from harness.devices import resolve_device
     from harness.evaluate.evaluator import Evaluator
 
@@ -20,8 +20,8 @@ def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
     finished = load_finished(run, torch_device)
     record, run_dir = finished.record, finished.run_dir
     config = record.config
-    if workers is not None:
-        config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, workers=workers))
+    overrides = {key: value for key, value in (("workers", workers), ("batch", batch)) if value is not None}
+    config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, **overrides))
     identity = record.identity
     evaluator = Evaluator(config, finished.suite, identity.task, finished.context, identity.seed, run_dir, execution,
                           device=str(torch_device))
@@ -29,9 +29,12 @@ def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
         result = evaluator.evaluate(finished.policy, episodes, video_dir=run_dir.videos if videos else None)
     finally:
         evaluator.close()
-    out = run_dir.reevaluation(episodes, None if execution == SYNC else execution.label())
+    # A lockstep grouping other than the run's own is part of the file's name: its outcomes may differ.
+    label = "_".join(([] if execution == SYNC else [execution.label()])
+                     + ([f"batch{batch}"] if batch is not None and batch != record.config.eval.batch else []))
+    out = run_dir.reevaluation(episodes, label or None)
     write_json_atomic(out, {**result.to_dict(), "execution": dataclasses.asdict(execution),
-                            "device": str(torch_device)})
+                            "eval_batch": config.eval.batch, "device": str(torch_device)})
     rate = sum(e["steps_per_second"] for e in result.episodes) / len(result.episodes)
     print(f"{identity.task} {identity.policy} seed {identity.seed} ({execution.label()}): success "
           f"{100 * result.success_rate:.1f}% over {episodes} evaluation episodes, {rate:.1f} steps/s -> {out}")

@@ -150,6 +150,10 @@ class SuiteEnv(abc.ABC):
     def observation_keys(self) -> tuple[str, ...]:
         """Keys of every observation this env returns."""
 
+    def observe_only(self, keys: tuple[str, ...]) -> None:  # noqa: B027 - optional hook
+        """From now on the caller reads only `keys` (a policy's obs_keys in evaluation): the env may
+        skip computing the others (MuJoCo suites: point clouds for an image policy)."""
+
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
 

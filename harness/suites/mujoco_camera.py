@@ -175,6 +175,11 @@ class MujocoSuiteEnv(SuiteEnv):
             keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
         return keys
 
+    def observe_only(self, keys: tuple[str, ...]) -> None:
+        # Farthest-point sampling of two clouds is ~2 ms of a ~30 ms step on a CPU.
+        if self._point_clouds is not None and not set(keys) & set(self._point_clouds.keys()):
+            self._point_clouds = None
+
     def camera_model(self) -> CameraModel | None:
         return self._camera_model if self._renderer is not None else None
 

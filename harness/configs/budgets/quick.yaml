@@ -31,6 +31,9 @@ defaults:
     workers: 2
     max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
+    # Each worker steps its 10 episodes side by side, one batched inference for all of them
+    # (bench/eval_lockstep.py; rendering, not inference, is most of a CPU evaluation step).
+    batch: 10
     # 2 evaluations are too few for the protocol's top-5 (it needs >= 10): the better of the two.
     top_k: 1
   diffusion:
