@@ -25,7 +25,7 @@ class MetaWorldScriptedExpert:
             raise HarnessError(f"Meta-World has no scripted policy for {task!r}")
         self._policy = ENV_POLICY_MAP[key]()
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:  # seed: unused, the expert reacts to observations
         """Scripted policies are stateless: each action is a function of the current state."""
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:

@@ -79,7 +79,7 @@ class RobosuiteScriptedExpert:
         self._phases, self._waypoint = SCRIPTS[task]
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:  # seed: unused, the expert reacts to observations
         self._phase = 0
         self._steps_in_phase = 0
         self._memory: dict[str, np.ndarray | float] = {}

@@ -274,7 +274,7 @@ class RLExpert:
         self.record = json.loads((directory / "expert.json").read_text())
         self._model = _algorithm_class(self.record["algorithm"]).load(directory / "expert.zip", device="cpu")
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:  # seed: unused, the expert reacts to observations
         """The agent's policy is a function of the current state."""
 
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:

@@ -168,16 +168,35 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
     return 0
 
 
+def _expert_reasons(suite, tasks: list[str]) -> dict[str, str]:
+    """Tasks the suite's expert cannot demonstrate here (e.g. an RL expert not yet trained), from the
+    expert's own `unavailable(task)` where it has one, with the reason."""
+    check = getattr(registry.get("experts", suite.config.expert), "unavailable", None)
+    reasons = {task: check(task) for task in tasks} if check else {}
+    return {task: reason for task, reason in reasons.items() if reason}
+
+
 def _expert_unavailable(suite) -> str | None:
-    """Why the suite's expert cannot demonstrate its paper tasks here (e.g. an RL expert not yet
-    trained), from the expert's own `unavailable(task)` where it has one."""
-    expert = registry.get("experts", suite.config.expert)
-    check = getattr(expert, "unavailable", None)
-    reasons = {task: check(task) for task in suite.paper_tasks} if check else {}
-    missing = [task for task, reason in reasons.items() if reason]
-    if not missing:
+    """Why the suite cannot run at all for want of an expert: none of its runnable paper tasks has one."""
+    tasks = [t for t in suite.paper_tasks if not suite.task_unavailable(t)]
+    missing = _expert_reasons(suite, tasks)
+    if not missing or len(missing) < len(tasks):
         return None
-    return f"{len(missing)} of its tasks lack an expert here ({', '.join(missing)}): {reasons[missing[0]]}"
+    return f"{len(missing)} of its tasks lack an expert here ({', '.join(missing)}): {next(iter(missing.values()))}"
+
+
+def _runnable_tasks(suite, tasks: list[str], skipped: list[tuple[str, str]]) -> list[str]:
+    """`tasks` less those that cannot run here (the suite's own reasons first, e.g. missing assets or a
+    simulator the paper used that this suite lacks, then a missing expert), each added to `skipped`."""
+    runnable = []
+    experts = _expert_reasons(suite, tasks)
+    for task in tasks:
+        reason = suite.task_unavailable(task) or experts.get(task)
+        if reason:
+            skipped.append((f"task {suite.name}/{task}", reason))
+        else:
+            runnable.append(task)
+    return runnable
 
 
 def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
@@ -315,12 +334,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.budget is None:
         print(f"budget: {budget} (default; --budget paper for the paper's settings, a GPU/cluster job)")
     # Every config is resolved before any work, so a bad budget fails at once.
+    tasks = {suite.name: _runnable_tasks(suite, suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks,
+                                         skipped) for suite in suites}
     jobs = [grid.TrainJob(suite, task, config, seed) for suite in suites
-            for task in (suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks)
+            for task in tasks[suite.name]
             for policy in policies
             for config in [_configured(with_options(resolve(budget, suite.name, policy, suite.group_of(task)),
                                                     options), suite, args)]
             for seed in seeds]
+    if not jobs and skipped:
+        raise HarnessError("nothing to run here: " + "; ".join(f"{what}: {why}" for what, why in skipped))
     for config in {job.config.hash(): job.config for job in jobs}.values():
         policy_config(config)  # a bad policy option fails here, before any work
     resources = budget_resources(budget)

@@ -11,7 +11,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from harness import gl
 
-# Renders one RGB-D frame of a Meta-World task in a fresh interpreter (the GL backend is fixed
+# Renders one RGB-D frame of a suite's task in a fresh interpreter (the GL backend is fixed
 # at MuJoCo's first import, so each backend needs its own process).
 _PROBE = """
 import json, sys, time
@@ -26,7 +26,10 @@ print(json.dumps({"rgb_shape": list(obs["rgb"].shape), "depth_min_m": float(dept
 """
 # One task per suite whose frame the doctor renders; a suite is probed when its package is installed.
 PROBE_TASKS = {"metaworld": ("metaworld", "reach"), "robosuite": ("robosuite", "lift"),
-               "adroit": ("gymnasium-robotics", "door")}
+               "adroit": ("gymnasium-robotics", "door"), "maniskill": ("mani-skill", "PickCube")}
+# What to install when a suite's frame fails to render (MuJoCo suites: their extra; ManiSkill: Vulkan too).
+FIX_HINTS = {"maniskill": "EXTRAS=...,maniskill bash scripts/setup.sh installs libvulkan1 and a Mesa newer than 22.3 "
+                          "(Debian bookworm: from bookworm-backports) with its extra"}
 
 PACKAGES = ("numpy", "zarr", "torch", "diffusers", "mujoco", "metaworld", "gymnasium", "mani-skill",
             "robosuite", "gymnasium-robotics", "stable-baselines3", "ray")
@@ -88,8 +91,8 @@ def run_doctor(print_fn=print) -> int:
         ok, detail = probe_backend(effective, suite)
         print_fn(f"suite {suite:9s} {'ok  ' if ok else 'FAIL'} {task}: {detail}")
         if not ok:
-            print_fn(f"FAIL: {suite} does not render with MUJOCO_GL={effective}; "
-                     f"reinstall its extra: pip install -e '.[{suite}]'")
+            hint = FIX_HINTS.get(suite, f"reinstall its extra: pip install -e '.[{suite}]'")
+            print_fn(f"FAIL: {suite} does not render with MUJOCO_GL={effective}; {hint}")
             return 1
     print_fn(f"ok: rendering works with MUJOCO_GL={effective}")
     return 0

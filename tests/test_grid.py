@@ -122,10 +122,13 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     proc = harness("run", "--suite", "all", "--seeds", "3", "--budget", "paper", "--out", str(tmp_path / "none"),
                    "--dry-run")
     output = proc.communicate(timeout=120)[0]
-    # The headline command plans the paper's Table 1 methods: 4 policies x 21 tasks x 3 seeds.
-    assert proc.returncode == 0 and "252 training jobs" in output, output
+    # The headline command plans the paper's Table 1 methods: 4 policies x 3 seeds x (21 Meta-World
+    # tasks + ManiSkill's PickCube and PegInsertionSide at two success levels).
+    assert proc.returncode == 0 and "288 training jobs" in output, output
     assert output.startswith("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods")
-    assert "skipped: benchmark ManiSkill: no suite for it is installed" in output
+    # ManiSkill's tasks that cannot run here stay listed, each with its reason.
+    assert "skipped: task maniskill/Hang: a ManiSkill2 soft-body task" in output
+    assert "skipped: task maniskill/TurnFaucet: " in output  # its assets (an online download), or its expert
     # Suites outside the paper are run by name, never by `--suite all`.
     assert "skipped: suite robosuite: not a benchmark of the paper; run it by name (--suite robosuite)" in output
     # Adroit's RL experts are trained here, not shipped: until they are, the suite says so and is skipped.

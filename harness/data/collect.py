@@ -70,7 +70,9 @@ def make_expert(suite: Suite, expert_name: str | None, task: str):
     expert_cls = registry.get("experts", name)
     if suite.config.simulator not in getattr(expert_cls, "suites", (suite.config.simulator,)):
         raise HarnessError(f"expert {name!r} does not support suite {suite.name!r}")
-    return name, expert_cls(task)
+    # An expert that builds envs of its own (a motion planner's twin) is built as this suite's.
+    extra = {"suite_config": suite.config} if getattr(expert_cls, "needs_suite_config", False) else {}
+    return name, expert_cls(task, **extra)
 
 
 def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, expert_name: str | None = None,
@@ -97,7 +99,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
                     raise HarnessError(f"expert {name!r} succeeded in only {stats.successes}/{stats.attempts} "
                                        f"attempts on {task}; fewer than the {episodes} demos asked for")
                 episode_seed = seeding.demo_episode_seed(seed, stats.attempts)
-                expert.reset()
+                expert.reset(seed=episode_seed)
                 episode = run_episode(env, expert.act, episode_seed, record=env.observation_keys)
                 stats.attempts += 1
                 if episode.success:
@@ -121,8 +123,9 @@ def expert_success(suite: Suite, task: str, attempts: int, seed: int, *, expert_
     stats = ExpertStats(task, 0, 0)
     try:
         for index in range(attempts):
-            expert.reset()
-            episode = run_episode(env, expert.act, seeding.demo_episode_seed(seed, index))
+            episode_seed = seeding.demo_episode_seed(seed, index)
+            expert.reset(seed=episode_seed)
+            episode = run_episode(env, expert.act, episode_seed)
             stats.attempts += 1
             stats.successes += int(episode.success)
     finally:

@@ -148,7 +148,7 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
         generators = [torch.Generator(device=device).manual_seed(seed) for seed in group]
         running = [EpisodeInProgress(env, seed, max_steps=config.eval.max_episode_steps,
                                      record=("rgb",) if video_dir and first + i < videos else ())
-                   for i, (env, seed) in enumerate(zip(envs, group))]
+                   for i, (env, seed) in enumerate(zip(envs, group, strict=False))]  # a last group may be smaller
         started = time.perf_counter()
         seconds = [0.0] * len(group)
         with episode_rng(group[0], device):  # a policy drawing from the global stream draws reproducibly
@@ -163,7 +163,7 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
                     running[i].step(actors[i].next_action())
                     if running[i].done:
                         seconds[i] = time.perf_counter() - started
-        results += [_episode_result(episode.episode, s, video_dir) for episode, s in zip(running, seconds)]
+        results += [_episode_result(episode.episode, s, video_dir) for episode, s in zip(running, seconds, strict=True)]
     return results
 
 

@@ -217,6 +217,12 @@ class Suite(abc.ABC):
         """Why this suite cannot run here (its simulator or assets missing), or None."""
         return None
 
+    def task_unavailable(self, task: str) -> str | None:
+        """Why one task of this suite cannot run here (its assets missing, or a task the paper ran on
+        a simulator this suite does not have), or None. Such tasks stay listed, so tables and
+        `harness run` can say why they are empty."""
+        return None
+
     @abc.abstractmethod
     def versions(self) -> dict[str, str]:
         """Simulator package versions, recorded in every dataset and result."""

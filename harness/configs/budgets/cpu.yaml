@@ -53,6 +53,11 @@ defaults:
   policy_diffusion:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites:
+  # ManiSkill: the paper's horizons (Appendix A), T_o 2, T_a 8, T_p 16; motion-planned PickCube demos
+  # are ~50-80 steps, so as robosuite 150 epochs with an evaluation every 15; the suite's caps.
+  maniskill:
+    horizons: {obs: 2, action: 8, pred: 16}
+    train: {epochs: 150, eval_every_epochs: 15, checkpoint_every_epochs: 15}
   # robosuite (not in the paper): Diffusion Policy's robomimic horizons, T_o 2, T_a 8, T_p 16.
   # The scripted demos are short (Lift ~40 steps: 30 demos make 15 batches an epoch), so 150 epochs
   # (2,250 steps, about the Meta-World runs' count) with an evaluation every 15. Episodes stop at 120

@@ -1,0 +1,117 @@
+"""ManiSkill suite: metric depth (the int16 overflow read as no return), the camera model, seeded
+layouts (object sizes included), the motion-planning expert through collection, and the tasks that
+cannot run here listed with their reason."""
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.sim
+
+pytest.importorskip("mani_skill")
+
+
+@pytest.fixture(scope="module")
+def suite():
+    from harness import registry
+
+    return registry.get("suites", "maniskill")()
+
+
+@pytest.fixture(scope="module")
+def pick_cube(suite):
+    env = suite.make_env("PickCube", image_size=(96, 128))
+    yield env
+    env.close()
+
+
+def test_int16_millimetres_become_metres_with_overflow_and_far_pixels_as_no_return():
+    from harness.suites.maniskill import depth_metres
+
+    raw = np.array([[[-32768], [0], [512]], [[1500], [12000], [32767]]], dtype=np.int16)
+    np.testing.assert_array_equal(depth_metres(raw, 10.0), np.array([[0, 0, 0.512], [1.5, 0, 0]], dtype=np.float32))
+
+
+def test_observations_and_metric_depth_where_the_camera_model_projects_the_cube(pick_cube):
+    obs = pick_cube.reset(1_000_000_000)
+    assert obs["rgb"].shape == (96, 128, 3) and obs["rgb"].dtype == np.uint8
+    assert obs["depth"].shape == (96, 128) and obs["depth"].dtype == np.float32
+    assert obs["proprio"].shape == (29,)  # qpos 9, qvel 9, tcp pose 7, goal position 3, grasped 1
+    env = pick_cube.unwrapped
+    np.testing.assert_allclose(obs["proprio"][:9], env.agent.robot.get_qpos()[0].numpy(), atol=1e-6)
+    np.testing.assert_allclose(obs["proprio"][25:28], env.goal_site.pose.p[0].numpy(), atol=1e-6)
+    camera = pick_cube.camera_model()
+    world_to_cam = np.linalg.inv(camera.cam_to_world)
+    # The centre of the cube's top face, projected by our model, is where the renderer sees that face.
+    top = env.cube.pose.p[0].numpy() + [0.0, 0.0, env.cube_half_size]
+    in_camera = world_to_cam[:3, :3] @ top + world_to_cam[:3, 3]
+    u, v = np.round(camera.intrinsics[:2] @ (in_camera / in_camera[2])).astype(int)
+    assert abs(obs["depth"][v, u] - in_camera[2]) < 0.01, (obs["depth"][v, u], in_camera[2])
+    assert obs["rgb"][v, u, 0] > 1.5 * obs["rgb"][v, u, 2]  # the red cube
+    # The table top (z = 0) around the cube: back-projected pixels lie on it.
+    from harness.suites.pointcloud import backproject
+
+    points = backproject(obs["depth"], camera)
+    near = points[np.linalg.norm(points[:, :2] - top[:2], axis=1) < 0.08]
+    on_table = near[near[:, 2] < 0.01]
+    # Depth is whole millimetres; a half-pixel error in the principal point read 4-5 mm.
+    assert len(on_table) > 20 and np.median(np.abs(on_table[:, 2])) < 0.001 and np.abs(on_table[:, 2]).max() < 0.003
+    assert set(obs) >= {"point_cloud_ideal", "point_cloud_no_ideal"}
+    assert obs["point_cloud_ideal"][:, 2].min() > 0.0  # above the table top
+
+
+def test_a_seed_fixes_the_layout_and_the_objects_sizes(suite):
+    env = suite.make_env("PegInsertionSide-align", render=False)
+    try:
+        def layout(seed):
+            state = env.reset(seed)["state"]
+            return state, env.unwrapped.peg_half_sizes[0].numpy().copy()
+
+        first, first_peg = layout(1_000_000_003)
+        other, other_peg = layout(1_000_000_004)
+        again, again_peg = layout(1_000_000_003)
+        np.testing.assert_array_equal(first, again)
+        np.testing.assert_array_equal(first_peg, again_peg)  # drawn when the scene is built
+        assert not np.array_equal(first_peg, other_peg) and not np.array_equal(first, other)
+    finally:
+        env.close()
+
+
+def test_the_motion_planned_expert_demonstrates_pick_cube_through_collection(suite, tmp_path):
+    from harness.data.collect import collect
+    from harness.data.demo_store import DemoDataset
+
+    result = collect(suite, "PickCube", 2, 0, tmp_path / "pick.zarr", image_size=(32, 32), progress=False)
+    assert result.stats.successes == 2 and result.stats.attempts <= 3
+    store = DemoDataset(tmp_path / "pick.zarr")
+    assert store.attrs["expert"] == "maniskill-motionplanning" and store.attrs["expert_kind"] == "motion-planned"
+    assert store.arrays["action"].shape[1] == 8 and store.arrays["rgb"].shape[1:] == (32, 32, 3)
+    assert store.attrs["simulator_options"]["control_mode"] == "pd_joint_pos"
+
+
+def test_tasks_that_cannot_run_here_are_listed_with_their_reason(suite, tmp_path, capsys, monkeypatch):
+    from harness.cli import main
+
+    assert "soft-body" in suite.task_unavailable("Hang") and suite.task_unavailable("PickCube") is None
+    monkeypatch.setenv("MS_ASSET_DIR", str(tmp_path / "no-assets"))
+    assert "download_asset" in suite.task_unavailable("TurnFaucet")
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "--suite", "maniskill", "--tasks", "Hang,Fill"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: nothing to run here: task maniskill/Hang: a ManiSkill2 ")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_harness_run_trains_and_evaluates_on_pick_cube_end_to_end(tmp_path, capsys):
+    """The production path at the smoke budget: motion-planned demos, training, closed-loop
+    evaluation in ManiSkill, the record and the report."""
+    from harness.cli import main
+    from harness.runs import read_record
+
+    out = tmp_path / "runs"
+    assert main(["run", "--suite", "maniskill", "--tasks", "PickCube", "--budget", "smoke", "--policies", "dp",
+                 "--out", str(out), "--data", str(tmp_path / "data"), "--quiet"]) == 0
+    record = read_record(out / "maniskill" / "PickCube" / "dp" / "smoke" / "seed_0" / "run.json")
+    assert record.status == "complete" and record.suite_config["simulator_options"]["control_mode"] == "pd_joint_pos"
+    assert record.dataset.expert_success_rate > 0 and len(record.evaluations) >= 2
+    assert "PickCube" in capsys.readouterr().out
+    assert (out / "report" / "tables.tex").exists()
