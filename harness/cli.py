@@ -144,6 +144,17 @@ def cmd_import_robomimic(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import_maniskill(args: argparse.Namespace) -> int:
+    from harness.data.maniskill_import import import_maniskill
+
+    result = import_maniskill(_suite("maniskill"), Path(args.file), Path(args.out), task=args.task,
+                              overwrite=args.overwrite, image_size=_image_size(args.image_size), camera=args.camera,
+                              max_demos=args.max_demos, progress=not args.quiet)
+    print(f"wrote {result.out}: {result.demos} {result.task} demos ({result.successes} end in success), "
+          f"{result.frames} frames in {result.seconds:.1f} s; dataset hash {result.content_hash}")
+    return 0
+
+
 def cmd_expert_train(args: argparse.Namespace) -> int:
     from experts.sb3_rl import RLTrainingConfig, train_expert
 
@@ -483,6 +494,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_import_robomimic)
+
+    p = sub.add_parser("import-maniskill", help="replay a ManiSkill trajectory file (.h5 with its .json) to RGB-D "
+                                                "into a demo store (maniskill suite)")
+    p.add_argument("file", help="ManiSkill trajectory .h5 (traj_N/{actions,env_states}); its .json beside it")
+    p.add_argument("--task", help="the suite task it demonstrates, where its environment is several "
+                                  "(PegInsertionSide-grasp or -align)")
+    p.add_argument("--out", required=True, help="output directory (a .zarr store)")
+    p.add_argument("--max-demos", type=_count(1, MAX_EPISODES), help="import only the first N demos")
+    p.add_argument("--image-size", help="HxW, e.g. 128x128 (default: the suite's)")
+    p.add_argument("--camera", help="camera name (default: the suite's)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_import_maniskill)
 
     p = sub.add_parser("expert", help="RL experts (stable-baselines3)")
     expert = p.add_subparsers(dest="expert_command", required=True)

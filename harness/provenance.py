@@ -105,3 +105,12 @@ def environment() -> dict[str, object]:
         "platform": platform.platform(),
         "packages": package_versions(),
     }
+
+
+def file_sha256(path: Path) -> str:
+    """sha256 of one file's bytes (an imported demonstration file, recorded with the store it fills)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()

@@ -72,11 +72,8 @@ class Policy(nn.Module, abc.ABC):
         """batch: obs keys (B, T_o, ...) and action (B, T_p, A) -> (loss, metrics to log)."""
 
     @abc.abstractmethod
-    def predict_action(self, obs: dict[str, torch.Tensor],
-                       generator: torch.Generator | list[torch.Generator] | None = None) -> torch.Tensor:
-        """obs keys (B, T_o, ...) -> actions (B, T_p, A) in environment units. The policy's sampling
-        noise comes from `generator`: one for the batch, or a list with one per row (row i's draws
-        from generator i alone, as if it were a batch of one); None: the global random stream."""
+    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """obs keys (B, T_o, ...) -> actions (B, T_p, A) in environment units."""
 
     def set_phase(self, phase: str) -> None:  # noqa: B027 - single-phase policies ignore it
         """Called by the trainer when a training phase starts (and on resume)."""

@@ -196,15 +196,3 @@ def test_resume_inside_the_second_phase_keeps_its_optimiser(tmp_path):
     assert [row["phase"] for row in state.train_history][-2:] == ["policy", "policy"]
     assert state.epoch == train.epochs
 
-
-def test_per_row_generators_draw_each_rows_tokens_as_a_batch_of_one():
-    """Lockstep evaluation hands CARP one generator per episode: row i's sampled tokens must be
-    what that row alone, sampled from its generator, would get."""
-    policy, config = make_policy(decoding="top_k", top_k=3)
-    policy.eval()
-    obs = observation(config, 3)
-    together, _ = policy.predict_tokens(obs, [torch.Generator().manual_seed(s) for s in (7, 8, 9)])
-    for row, seed in enumerate((7, 8, 9)):
-        alone, _ = policy.predict_tokens({k: v[row:row + 1] for k, v in obs.items()},
-                                         torch.Generator().manual_seed(seed))
-        assert all(torch.equal(a[0], t[row]) for a, t in zip(alone, together, strict=True))

@@ -123,3 +123,5 @@ def test_doctor_renders_here(capsys):
         assert "suite robosuite ok   lift: rendered [64, 64, 3] RGB-D" in out
     if importlib.util.find_spec("gymnasium_robotics"):
         assert "suite adroit    ok   door: rendered [64, 64, 3] RGB-D" in out
+    if importlib.util.find_spec("mani_skill"):  # through Vulkan, not GL
+        assert "suite maniskill ok   PickCube: rendered [64, 64, 3] RGB-D" in out

@@ -1,6 +1,6 @@
 """Evaluation is a function of the weights and the episode seeds: the policy's sampling noise in an
-episode comes from that episode's seed, whichever worker runs it and whatever ran before, also when
-episodes run side by side in lockstep (`eval.batch`)."""
+episode comes from that episode's seed, whichever worker runs it and whatever ran before; episodes
+run side by side in lockstep (`eval.batch`) are a function of their group's seeds."""
 
 import pytest
 from helpers import require_torch_extra
@@ -54,33 +54,6 @@ def test_an_evaluation_leaves_the_training_stream_as_it_was():
         assert [r["seed"] for r in results] == [1_000_000_000, 1_000_000_001]
     finally:
         env.close()
-
-
-def test_per_row_generators_give_each_row_the_noise_of_its_own_episode():
-    """Lockstep evaluation draws row i's initial noise from a generator seeded with episode i's seed:
-    the same draws as the one-at-a-time path, where the episode's seed seeds the global stream."""
-    from policies.common import diffusion
-
-    config = diffusion.DiffusionConfig(train_timesteps=10, inference_timesteps=10, sampler="ddpm")
-    seeds = [1_000_000_003, 1_000_000_004, 1_000_000_005]
-    captured = []
-
-    def denoiser(actions, steps):
-        captured.append(actions.clone())
-        return torch.zeros_like(actions)
-
-    together = diffusion.sample(denoiser, (3, 4, 2), diffusion.make_scheduler(config), 10,
-                                [torch.Generator().manual_seed(s) for s in seeds])
-    first_noise = captured[0]
-    for row, seed in enumerate(seeds):
-        captured.clear()
-        with episode_rng(seed, "cpu"):
-            alone = diffusion.sample(denoiser, (1, 4, 2), diffusion.make_scheduler(config), 10)
-        assert torch.equal(captured[0][0], first_noise[row])  # a^T
-        assert torch.equal(alone[0], together[row])  # and DDPM's per-step noise
-    with pytest.raises(ValueError, match="2 generators for a batch of 3"):
-        diffusion.sample(denoiser, (3, 4, 2), diffusion.make_scheduler(config), 10,
-                         [torch.Generator(), torch.Generator()])
 
 
 @pytest.mark.sim

@@ -114,4 +114,71 @@ def test_harness_run_trains_and_evaluates_on_pick_cube_end_to_end(tmp_path, caps
     assert record.status == "complete" and record.suite_config["simulator_options"]["control_mode"] == "pd_joint_pos"
     assert record.dataset.expert_success_rate > 0 and len(record.evaluations) >= 2
     assert "PickCube" in capsys.readouterr().out
-    assert (out / "report" / "tables.tex").exists()
+    # The tables say why the paper's ManiSkill columns stay partly empty here.
+    tables = (out / "report" / "tables.md").read_text()
+    assert "Not run here: maniskill Excavate, maniskill Hang, maniskill Pour, maniskill Fill (a ManiSkill2" in tables
+
+
+def _record_in_maniskills_format(directory, seeds, control_mode="pd_joint_pos"):
+    """Episodes written by ManiSkill's own RecordEpisode wrapper: its motion-planning solution for
+    PickCube, as ManiSkill records its official demonstrations (in another control mode: still steps)."""
+    from mani_skill.examples.motionplanning.panda.solutions import solvePickCube
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    from harness.suites.maniskill import import_maniskill
+
+    gym = import_maniskill()
+    env = RecordEpisode(gym.make("PickCube-v1", obs_mode="none", control_mode=control_mode, sim_backend="cpu",
+                                 render_backend="cpu", max_episode_steps=100),
+                        str(directory), save_video=False, trajectory_name="trajectory", source_type="motionplanning")
+    try:
+        for seed in seeds:
+            if control_mode == "pd_joint_pos":
+                solvePickCube(env, seed=seed, debug=False, vis=False)
+            else:  # the planners act in joint targets only: a few still steps in this mode
+                env.reset(seed=seed)
+                for _ in range(3):
+                    env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+    finally:
+        env.close()
+    return directory / "trajectory.h5"
+
+
+def test_maniskill_trajectory_files_import_to_rgb_d_demos_from_their_recorded_states(suite, tmp_path, capsys):
+    import h5py
+
+    from harness.cli import main
+    from harness.data.demo_store import DemoDataset
+
+    recorded = _record_in_maniskills_format(tmp_path / "demos", seeds=(11, 12))
+    assert main(["import-maniskill", str(recorded), "--out", str(tmp_path / "pick.zarr"), "--image-size", "32x32",
+                 "--quiet"]) == 0
+    assert "2 PickCube demos (2 end in success)" in capsys.readouterr().out
+    store = DemoDataset(tmp_path / "pick.zarr")
+    with h5py.File(recorded) as file:
+        actions = np.asarray(file["traj_0"]["actions"])
+        cube = np.asarray(file["traj_0"]["env_states"]["actors"]["cube"])
+    first = slice(0, int(store.episode_ends[0]))
+    np.testing.assert_array_equal(store.arrays["action"][first], actions)
+    assert list(store.episode_seeds) == [11, 12] and store.attrs["expert_kind"] == "imported"
+    # Frames come from the recorded states: the cube stands where the file says at every step.
+    env = suite.make_env("PickCube", image_size=(32, 32))
+    try:
+        env.reset(11)
+        obs = env.observe_state({"actors": {"cube": __import__("torch").from_numpy(cube[30])[None]}})
+        np.testing.assert_allclose(env.unwrapped.cube.pose.p[0].numpy(), cube[30, :3], atol=1e-6)
+        np.testing.assert_array_equal(obs["rgb"].shape, (32, 32, 3))
+    finally:
+        env.close()
+
+
+def test_a_file_in_another_control_mode_or_task_is_refused_before_any_work(suite, tmp_path, capsys):
+    from harness.cli import main
+
+    recorded = _record_in_maniskills_format(tmp_path / "delta", seeds=(5,), control_mode="pd_joint_delta_pos")
+    assert main(["import-maniskill", str(recorded), "--out", str(tmp_path / "x.zarr")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "control mode 'pd_joint_delta_pos'" in err[0] and "acts in 'pd_joint_pos'" in err[0]
+    assert main(["import-maniskill", str(recorded), "--task", "StackCube", "--out", str(tmp_path / "x.zarr")]) == 2
+    assert "records PickCube-v1, which is not task 'StackCube'" in capsys.readouterr().err
+    assert not (tmp_path / "x.zarr").exists()

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from harness import provenance
 from harness.budgets import native_image_size
 from harness.data.collect import outcome_attrs, store_attrs
 from harness.data.demo_store import DemoWriter, check_output_dir
@@ -36,16 +37,6 @@ class ImportResult:
     frames: int
     content_hash: str
     seconds: float
-
-
-def _sha256(path: Path) -> str:
-    import hashlib
-
-    digest = hashlib.sha256()
-    with open(path, "rb") as file:
-        for block in iter(lambda: file.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _demo_names(data) -> list[str]:
@@ -86,7 +77,7 @@ def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = F
     sim = env.robosuite_env.sim
     state_size = 1 + env.model.nq + env.model.nv
     attrs = store_attrs(suite, task, env, image_size, expert="robomimic-import", expert_kind="imported",
-                        source_file=str(path.resolve()), source_sha256=_sha256(path),
+                        source_file=str(path.resolve()), source_sha256=provenance.file_sha256(path),
                         episode_seed_scheme="the demo's index in the file (layouts come from its recorded states)")
     successes = 0
     try:

@@ -130,14 +130,12 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
                   device: str) -> list[dict[str, Any]]:
     """Synchronous execution of up to len(envs) episodes side by side: at each step, one batched
     inference predicts the chunks of every episode that needs one (with T_a fixed, all of them that
-    are still running), as Diffusion Policy's vectorised env runners do. Row i's sampling noise is
-    drawn from a generator seeded with its episode's seed, the same draws the one-at-a-time path
-    makes; batching changes only floating-point rounding (~1e-6 in an action), which a closed loop
-    can amplify, so an outcome depends on the weights, its seed and the evaluation's grouping
-    (`eval.workers`, `eval.batch`), all fixed by the config."""
+    are still running), as Diffusion Policy's vectorised env runners do. The policy's sampling noise
+    comes from the global stream seeded with the group's first episode seed, so an outcome is a
+    function of the weights, its seed and the evaluation's grouping (`eval.workers`, `eval.batch`),
+    all fixed by the config. (Batching alone already ties an episode to its batch-mates: it changes
+    floating-point rounding, ~1e-6 in an action, which a closed loop amplifies.)"""
     import time
-
-    import torch
 
     results = []
     for first in range(0, len(seeds), len(envs)):
@@ -145,18 +143,17 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
         actors = [ChunkActor(policy, config.horizons, SYNC, device) for _ in group]
         for actor in actors:
             actor.reset()
-        generators = [torch.Generator(device=device).manual_seed(seed) for seed in group]
         running = [EpisodeInProgress(env, seed, max_steps=config.eval.max_episode_steps,
                                      record=("rgb",) if video_dir and first + i < videos else ())
                    for i, (env, seed) in enumerate(zip(envs, group, strict=False))]  # a last group may be smaller
         started = time.perf_counter()
         seconds = [0.0] * len(group)
-        with episode_rng(group[0], device):  # a policy drawing from the global stream draws reproducibly
+        with episode_rng(group[0], device):  # the caller's stream (training's) is given back afterwards
             while live := [i for i, episode in enumerate(running) if not episode.done]:
                 due = [i for i in live if actors[i].observe(running[i].obs)]
                 if due:
                     chunks = predict_chunks(policy, [actors[i].window() for i in due], device,
-                                            config.horizons.obs_horizon, [generators[i] for i in due])
+                                            config.horizons.obs_horizon)
                     for i, chunk in zip(due, chunks, strict=True):
                         actors[i].add_chunk(chunk)
                 for i in live:

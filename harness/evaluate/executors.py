@@ -39,17 +39,13 @@ class Execution:
 SYNC = Execution()
 
 
-def predict_chunks(policy, windows: list[dict[str, np.ndarray]], device: str, obs_horizon: int,
-                   generators=None) -> list[np.ndarray]:
+def predict_chunks(policy, windows: list[dict[str, np.ndarray]], device: str, obs_horizon: int) -> list[np.ndarray]:
     """One batched inference over observation windows -> each window's chunk from its newest frame
-    on (the first T_o - 1 predicted actions belong to the window's past frames). `generators`, one
-    per window, give each row its own sampling noise (None: the global random stream)."""
+    on (the first T_o - 1 predicted actions belong to the window's past frames)."""
     import torch
 
     batch = {key: torch.from_numpy(np.stack([w[key] for w in windows])).to(device) for key in windows[0]}
-    extra = {} if generators is None else {"generator": generators}
-    chunks = policy.predict_action(batch, **extra).cpu().numpy()
-    return [chunk[obs_horizon - 1:] for chunk in chunks]
+    return [chunk[obs_horizon - 1:] for chunk in policy.predict_action(batch).cpu().numpy()]
 
 
 class ChunkActor:

@@ -300,7 +300,10 @@ def _expert_csvs(runs_root: Path) -> dict[str, pd.DataFrame]:
 
 def _plain(caption: str) -> str:
     """A LaTeX caption as Markdown text."""
-    return caption.replace("$\\pm$", "±").replace("---", "—").replace("\\%", "%")
+    caption = caption.replace("$\\pm$", "±").replace("---", "—")
+    for char in "&%$#_{}":
+        caption = caption.replace("\\" + char, char)
+    return caption.replace("\\textasciitilde{}", "~").replace("\\textasciicircum{}", "^")
 
 
 class _Writer:
@@ -327,6 +330,30 @@ class _Writer:
         write_text_atomic(self.out / "tables.md", markdown)
 
 
+def not_run_here(suites: list[str]) -> str:
+    """The caption's sentence on the paper tasks of these suites that cannot run on this installation,
+    grouped by why (ManiSkill's deformable tasks, assets not downloaded), so an empty column says why."""
+    reasons: dict[str, list[str]] = {}
+    for name in suites:
+        try:
+            suite = registry.get("suites", name)()
+        except HarnessError:
+            continue
+        for task in suite.paper_tasks:
+            why = suite.task_unavailable(task)
+            if why:
+                reasons.setdefault(why, []).append(f"{name} {task}")
+    return "".join(f" Not run here: {_latex_text(', '.join(tasks))} ({_latex_text(why)})."
+                   for why, tasks in reasons.items())
+
+
+def _latex_text(text: str) -> str:
+    """Plain text (a reason, a path; no backslashes) made safe inside a LaTeX caption."""
+    for char in "&%$#_{}":
+        text = text.replace(char, "\\" + char)
+    return text.replace("~", "\\textasciitilde{}").replace("^", "\\textasciicircum{}")
+
+
 def write_report(runs_root: Path, out: Path, table_names: list[str] | None = None,
                  compare_paper: bool = False, ci: bool = False) -> pd.DataFrame:
     """Every table asked for; `ci` adds, per suite, an `intervals_<suite>` table (rliable's mean and
@@ -347,7 +374,7 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     long = pd.concat([ours, paper_rows(suites)], ignore_index=True)
     seeds = ", ".join(str(n) for n in sorted(set(ours.n_seeds))) if not ours.empty else "0"
     protocol = PROTOCOL.format(k=_top_k_phrase(runs), seeds=seeds, episodes=_values(runs, "episodes"),
-                               cap=_values(runs, "episode_cap"))
+                               cap=_values(runs, "episode_cap")) + not_run_here(suites)
     written = []
     if needs_runs:
         csv = long.assign(method=long.method.map(row_label)).to_csv(index=False, float_format="%.2f")

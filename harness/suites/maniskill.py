@@ -153,6 +153,12 @@ class ManiSkillEnv(SuiteEnv):
         observation, _ = self._env.reset(seed=int(seed), options={"reconfigure": True})
         return self._observe(observation)
 
+    def observe_state(self, state: dict) -> dict[str, np.ndarray]:
+        """Set a recorded simulator state (ManiSkill's nested state dict) and observe it."""
+        env = self.unwrapped
+        env.set_state_dict(state)
+        return self._observe(env.get_obs())
+
     def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], bool, dict[str, Any]]:
         observation, reward, _, _, info = self._env.step(np.asarray(action, dtype=np.float32)[None])
         success = self._success(info)

@@ -234,21 +234,16 @@ class CARPPolicy(Policy):
         accuracy = (logits.argmax(-1) == targets).float().mean()
         return loss, {"loss": float(loss.detach()), "token_accuracy": float(accuracy)}
 
-    def _pick(self, logits: torch.Tensor, generator) -> torch.Tensor:
+    def _pick(self, logits: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         if self.config.decoding == "greedy":
             return logits.argmax(-1)
         values, candidates = (logits / self.config.temperature).topk(self.config.top_k, dim=-1)
-        probabilities = values.softmax(-1)
-        if isinstance(generator, list):  # row i's tokens from generator i alone
-            choice = torch.stack([torch.multinomial(p, 1, generator=g) for p, g in zip(probabilities, generator,
-                                                                                        strict=True)])
-        else:
-            choice = torch.multinomial(probabilities.flatten(0, 1), 1, generator=generator).view(*values.shape[:-1], 1)
-        return candidates.gather(-1, choice).squeeze(-1)
+        choice = torch.multinomial(values.softmax(-1).flatten(0, 1), 1, generator=generator)
+        return candidates.flatten(0, 1).gather(1, choice).view(logits.shape[:-1])
 
     @torch.no_grad()
     def predict_tokens(self, obs: dict[str, torch.Tensor],
-                       generator=None) -> tuple[list[torch.Tensor], torch.Tensor]:
+                       generator: torch.Generator | None = None) -> tuple[list[torch.Tensor], torch.Tensor]:
         """Decode r_1 .. r_K coarse to fine -> (token maps, f̂_K)."""
         observation = self.encode(obs)
         accumulated, inputs, tokens = 0.0, [], []
@@ -261,6 +256,6 @@ class CARPPolicy(Policy):
         return tokens, accumulated
 
     @torch.no_grad()
-    def predict_action(self, obs: dict[str, torch.Tensor], generator=None) -> torch.Tensor:
-        _, latent = self.predict_tokens(obs, generator)
+    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        _, latent = self.predict_tokens(obs)
         return self.normalizer.unnormalize("action", self.tokenizer.decode_latent(latent))

@@ -123,19 +123,10 @@ def record_trajectory() -> Iterator[list[tuple[int, torch.Tensor]]]:
 
 @torch.no_grad()
 def sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], shape: tuple[int, ...], scheduler,
-           inference_timesteps: int, generator: torch.Generator | list[torch.Generator] | None = None,
+           inference_timesteps: int, generator: torch.Generator | None = None,
            device: torch.device | str = "cpu") -> torch.Tensor:
-    """Run the reverse process from Gaussian noise. `denoiser(a_t, t)` may condition on t (H3DP does).
-
-    `generator` may be a list, one per row: row i's noise (the initial a^T, and DDPM's per-step
-    noise) is then drawn from generator i alone, the same draws as a batch of one row from that
-    generator, so a row's noise does not depend on what else is in the batch."""
-    if isinstance(generator, list):
-        if len(generator) != shape[0]:
-            raise ValueError(f"{len(generator)} generators for a batch of {shape[0]}")
-        actions = torch.cat([torch.randn((1, *shape[1:]), generator=g, device=device) for g in generator])
-    else:
-        actions = torch.randn(shape, generator=generator, device=device)
+    """Run the reverse process from Gaussian noise. `denoiser(a_t, t)` may condition on t (H3DP does)."""
+    actions = torch.randn(shape, generator=generator, device=device)
     scheduler.set_timesteps(inference_timesteps)
     trajectory = _trajectory.get()
     for t in scheduler.timesteps:

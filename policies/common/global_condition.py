@@ -32,9 +32,9 @@ class GlobalConditionDiffusionPolicy(Policy):
         return loss, {"loss": float(loss.detach())}
 
     @torch.no_grad()
-    def predict_action(self, obs: dict[str, torch.Tensor], generator=None) -> torch.Tensor:
+    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         cond = self.encode(obs)
         shape = (cond.shape[0], self.context.pred_horizon, self.context.action_dim)
         actions = diffusion.sample(lambda a, t: self.unet(a, t, cond), shape, self.scheduler,
-                                   self.context.diffusion.inference_timesteps, generator, device=cond.device)
+                                   self.context.diffusion.inference_timesteps, device=cond.device)
         return self.normalizer.unnormalize("action", actions)

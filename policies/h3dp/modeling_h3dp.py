@@ -156,9 +156,9 @@ class H3DPPolicy(Policy):
                       "consistency_loss": float(consistency.detach()), **usage}
 
     @torch.no_grad()
-    def predict_action(self, obs: dict[str, torch.Tensor], generator=None) -> torch.Tensor:
+    def predict_action(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         conds, _, _ = self.encode(obs)
         shape = (conds[0].shape[0], self.context.pred_horizon, self.context.action_dim)
         actions = diffusion.sample(self._denoiser(conds, per_stage=True), shape, self.scheduler,
-                                   self.context.diffusion.inference_timesteps, generator, device=conds[0].device)
+                                   self.context.diffusion.inference_timesteps, device=conds[0].device)
         return self.normalizer.unnormalize("action", actions)

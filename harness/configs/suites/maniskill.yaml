@@ -17,11 +17,12 @@ simulator_options:
   control_mode: pd_joint_pos
   tasks:
     # env_id: ManiSkill's environment; max_episode_steps: the evaluation cap, ManiSkill's Diffusion
-    # Policy baseline's for motion-planning demos (100 for PickCube and StackCube, 300 for
-    # PegInsertionSide); success: `success` is ManiSkill's own info["success"], `grasp` the
+    # Policy baseline's for motion-planning demos (100 for PickCube, 300 for PegInsertionSide), and 200
+    # for StackCube, whose planned joint-space demos succeed at steps 90-115 (its baseline's 100 cut
+    # two thirds of them off); success: `success` is ManiSkill's own info["success"], `grasp` the
     # gripper holding the peg (the paper reports PegInsertionSide at both levels).
     PickCube: {env_id: PickCube-v1, max_episode_steps: 100, success: success}
-    StackCube: {env_id: StackCube-v1, max_episode_steps: 100, success: success}
+    StackCube: {env_id: StackCube-v1, max_episode_steps: 200, success: success}
     PegInsertionSide-grasp: {env_id: PegInsertionSide-v1, max_episode_steps: 300, success: grasp}
     PegInsertionSide-align: {env_id: PegInsertionSide-v1, max_episode_steps: 300, success: success}
     # PartNet-Mobility faucets: an asset download (`python -m mani_skill.utils.download_asset
