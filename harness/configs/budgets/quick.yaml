@@ -1,6 +1,6 @@
 # The first command's budget (`harness run --suite smoke`): H3DP and DP trained and evaluated on one
-# easy task in minutes on a 2-core laptop (goal 12; measured 11.9 on 2026-12-16 at eea22e4, H3DP 35%,
-# DP 30%, floor 0%), both above the untrained floor. It shows
+# easy task in minutes on a 2-core laptop (goal 12; measured 12.1 on 2026-12-16 at 0563fd7, H3DP 15%,
+# DP 30%, floor 0%; the same weights read 30-35% and 30-45% under other noise draws: results/README.md). It shows
 # the comparison a user came for at a glance; it is not the paper's protocol (`paper`) nor the
 # laptop study (`cpu`). Horizons and T are the paper's Meta-World values; model, data and epochs cut.
 name: quick
