@@ -38,6 +38,18 @@ def test_comparison_rows_come_from_runs_and_the_paper_with_dashes_where_missing(
     assert delta["DP3 (w/o ideal segmentation) [ours, cpu]"] == "—" and delta["DP3 (paper)"] == "—"
 
 
+def test_a_task_with_seeds_of_current_and_older_code_shows_the_current_codes():
+    """Seeds of one method on one task can come from two code versions (a study resumed after a policy
+    change): the row shows the current code's and keeps the note of the older code it still shows."""
+    older = {"policy": "dp3", "budget": "cpu", "note": "older code abc"}
+    ours = aggregated([{**older, "task": "push", "success_mean": 50.0},
+                       {"policy": "dp3", "budget": "cpu", "task": "push", "success_mean": 90.0},
+                       {**older, "task": "soccer", "success_mean": 70.0}])
+    cells, _ = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    assert cells.index[0].note == "older code abc"
+    assert cells.iloc[0]["push"] == "90.0" and cells.iloc[0]["soccer"] == "70.0"
+
+
 def test_ablation_rows_use_the_papers_printed_average():
     cells, means = map(by_label, tables.comparison_table(tables.COMPARISONS["ablation_components"],
                                                          aggregated([]).reindex(columns=["policy", "budget", "note",

@@ -121,8 +121,12 @@ def comparison_table(spec: ComparisonSpec, ours: pd.DataFrame) -> tuple[pd.DataF
     for budget in budgets:
         for label, candidates in spec.rows:
             chosen = next((p for p in candidates if ((mine.policy == p) & (mine.budget == budget)).any()), None)
-            runs = mine[(mine.policy == chosen) & (mine.budget == budget)].set_index("task")
-            note = runs.note.iloc[0] if len(runs) and runs.note.iloc[0] else ""
+            runs = mine[(mine.policy == chosen) & (mine.budget == budget)]
+            # A task with seeds of the current code and of older code (a note) shows the current
+            # code's; the row keeps the note of any older code it still shows.
+            runs = runs.sort_values("note", key=lambda notes: notes != "", kind="stable")
+            runs = runs.drop_duplicates("task").set_index("task")
+            note = next((n for n in runs.note if n), "")
             means = {t: runs.success_mean.get(t, np.nan) for t in tasks}
             stds = {t: runs.success_std.get(t, np.nan) for t in tasks}
             labels.append(RowKey(label, "ours", budget, note))
