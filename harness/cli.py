@@ -437,6 +437,16 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_import_options(p: argparse.ArgumentParser) -> None:
+    """What every importer of recorded demonstrations takes besides its file."""
+    p.add_argument("--out", required=True, help="output directory (a .zarr store)")
+    p.add_argument("--max-demos", type=_count(1, MAX_EPISODES), help="import only the first N demos")
+    p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the suite's)")
+    p.add_argument("--camera", help="camera name (default: the suite's)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
 def _add_run_location(p: argparse.ArgumentParser) -> None:
     p.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE",
                    help="a policy option over the budget's, e.g. dp_dinov2.weights=random (repeatable)")
@@ -487,12 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("import-robomimic", help="replay a robomimic HDF5 file to RGB-D into a demo store "
                                                 "(robosuite suite)")
     p.add_argument("file", help="robomimic .hdf5 (data/demo_N/{actions,states}, env_args)")
-    p.add_argument("--out", required=True, help="output directory (a .zarr store)")
-    p.add_argument("--max-demos", type=_count(1, MAX_EPISODES), help="import only the first N demos")
-    p.add_argument("--image-size", help="HxW, e.g. 84x84 (default: the suite's)")
-    p.add_argument("--camera", help="camera name (default: the suite's)")
-    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_import_options(p)
     p.set_defaults(func=cmd_import_robomimic)
 
     p = sub.add_parser("import-maniskill", help="replay a ManiSkill trajectory file (.h5 with its .json) to RGB-D "
@@ -500,12 +505,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="ManiSkill trajectory .h5 (traj_N/{actions,env_states}); its .json beside it")
     p.add_argument("--task", help="the suite task it demonstrates, where its environment is several "
                                   "(PegInsertionSide-grasp or -align)")
-    p.add_argument("--out", required=True, help="output directory (a .zarr store)")
-    p.add_argument("--max-demos", type=_count(1, MAX_EPISODES), help="import only the first N demos")
-    p.add_argument("--image-size", help="HxW, e.g. 128x128 (default: the suite's)")
-    p.add_argument("--camera", help="camera name (default: the suite's)")
-    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_import_options(p)
     p.set_defaults(func=cmd_import_maniskill)
 
     p = sub.add_parser("expert", help="RL experts (stable-baselines3)")

@@ -158,6 +158,30 @@ class SuiteEnv(abc.ABC):
         pass
 
 
+class RenderingSuiteEnv(SuiteEnv):
+    """An env that may render frames (rgb, depth) and the point clouds of its suite's crops: the keys
+    it observes follow from `renders` and `_point_clouds` (a PointCloudSpec, or None)."""
+
+    _point_clouds = None
+
+    @property
+    @abc.abstractmethod
+    def renders(self) -> bool:
+        """Whether this env was made to render (observations with frames)."""
+
+    @property
+    def observation_keys(self) -> tuple[str, ...]:
+        keys = ("proprio", "state")
+        if self.renders:
+            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
+        return keys
+
+    def observe_only(self, keys: tuple[str, ...]) -> None:
+        # Farthest-point sampling of two clouds is ~2 ms of a ~30 ms step on a CPU.
+        if self._point_clouds is not None and not set(keys) & set(self._point_clouds.keys()):
+            self._point_clouds = None
+
+
 class Suite(abc.ABC):
     """A set of tasks on one simulator, with groups as in the paper's tables."""
 

@@ -22,7 +22,7 @@ import numpy as np
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.provenance import REPO_ROOT
-from harness.suites.base import CameraModel, Suite, SuiteConfig, SuiteEnv
+from harness.suites.base import CameraModel, RenderingSuiteEnv, Suite, SuiteConfig
 from harness.suites.pointcloud import PointCloudSpec, point_clouds
 
 SUCCESS_LEVELS = ("success", "grasp")
@@ -107,7 +107,7 @@ def depth_metres(depth_mm: np.ndarray, max_valid_m: float) -> np.ndarray:
     return depth
 
 
-class ManiSkillEnv(SuiteEnv):
+class ManiSkillEnv(RenderingSuiteEnv):
     action_dim = 8  # pd_joint_pos: 7 arm joint targets and the gripper
 
     def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int], camera: str):
@@ -196,15 +196,8 @@ class ManiSkillEnv(SuiteEnv):
         return np.concatenate([np.asarray(p, dtype=np.float32).ravel() for p in parts])
 
     @property
-    def observation_keys(self) -> tuple[str, ...]:
-        keys = ("proprio", "state")
-        if self._render:
-            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
-        return keys
-
-    def observe_only(self, keys: tuple[str, ...]) -> None:
-        if self._point_clouds is not None and not set(keys) & set(self._point_clouds.keys()):
-            self._point_clouds = None
+    def renders(self) -> bool:
+        return self._render
 
     def camera_model(self) -> CameraModel | None:
         return self._camera_model

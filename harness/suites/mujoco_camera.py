@@ -18,7 +18,7 @@ import numpy as np
 
 from harness import gl
 from harness.errors import HarnessError
-from harness.suites.base import CameraModel, SuiteConfig, SuiteEnv
+from harness.suites.base import CameraModel, RenderingSuiteEnv, SuiteConfig
 from harness.suites.pointcloud import PointCloudSpec, point_clouds
 
 
@@ -98,7 +98,7 @@ def fixed_camera_model(model, data, camera_id: int, name: str, height: int, widt
     return CameraModel(name, height, width, intrinsics, cam_to_world)
 
 
-class MujocoSuiteEnv(SuiteEnv):
+class MujocoSuiteEnv(RenderingSuiteEnv):
     """What every MuJoCo suite env shares: its model and data, one fixed camera's upright RGB and
     metric depth (0 = no return) with the point clouds of the suite's crops, the observation keys,
     the camera model, and closing. A subclass wraps its simulator env in ``_env``, calls
@@ -169,16 +169,8 @@ class MujocoSuiteEnv(SuiteEnv):
         return obs
 
     @property
-    def observation_keys(self) -> tuple[str, ...]:
-        keys = ("proprio", "state")
-        if self._renderer is not None:
-            keys += ("rgb", "depth") + (self._point_clouds.keys() if self._point_clouds else ())
-        return keys
-
-    def observe_only(self, keys: tuple[str, ...]) -> None:
-        # Farthest-point sampling of two clouds is ~2 ms of a ~30 ms step on a CPU.
-        if self._point_clouds is not None and not set(keys) & set(self._point_clouds.keys()):
-            self._point_clouds = None
+    def renders(self) -> bool:
+        return self._renderer is not None
 
     def camera_model(self) -> CameraModel | None:
         return self._camera_model if self._renderer is not None else None
