@@ -72,6 +72,7 @@ class ManiSkillMotionPlanningExpert:
         return action
 
     def close(self) -> None:
+        """Free the twin env (collection calls this when it is done with the expert)."""
         self._twin.close()
 
 
@@ -91,8 +92,5 @@ class _RecordedActions:
         self.actions.append(np.asarray(action, dtype=np.float32).reshape(-1))
         return self.env.step(action)
 
-    def __getattr__(self, name):
+    def __getattr__(self, name):  # everything else (close included) is the env's
         return getattr(self.env, name)
-
-    def close(self) -> None:
-        self.env.close()

@@ -195,4 +195,3 @@ def test_resume_inside_the_second_phase_keeps_its_optimiser(tmp_path):
     state = resumed.fit()
     assert [row["phase"] for row in state.train_history][-2:] == ["policy", "policy"]
     assert state.epoch == train.epochs
-

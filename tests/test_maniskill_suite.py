@@ -149,25 +149,29 @@ def test_maniskill_trajectory_files_import_to_rgb_d_demos_from_their_recorded_st
 
     from harness.cli import main
     from harness.data.demo_store import DemoDataset
+    from harness.data.maniskill_import import _state_at
 
     recorded = _record_in_maniskills_format(tmp_path / "demos", seeds=(11, 12))
     assert main(["import-maniskill", str(recorded), "--out", str(tmp_path / "pick.zarr"), "--image-size", "32x32",
                  "--quiet"]) == 0
     assert "2 PickCube demos (2 end in success)" in capsys.readouterr().out
     store = DemoDataset(tmp_path / "pick.zarr")
-    with h5py.File(recorded) as file:
-        actions = np.asarray(file["traj_0"]["actions"])
-        cube = np.asarray(file["traj_0"]["env_states"]["actors"]["cube"])
-    first = slice(0, int(store.episode_ends[0]))
-    np.testing.assert_array_equal(store.arrays["action"][first], actions)
-    assert list(store.episode_seeds) == [11, 12] and store.attrs["expert_kind"] == "imported"
-    # Frames come from the recorded states: the cube stands where the file says at every step.
     env = suite.make_env("PickCube", image_size=(32, 32))
     try:
-        env.reset(11)
-        obs = env.observe_state({"actors": {"cube": __import__("torch").from_numpy(cube[30])[None]}})
+        with h5py.File(recorded) as file:
+            actions = np.asarray(file["traj_0"]["actions"])
+            cube = np.asarray(file["traj_0"]["env_states"]["actors"]["cube"])
+            env.reset(11)
+            obs = env.observe_state(_state_at(file["traj_0"]["env_states"], 30))
+        first = slice(0, int(store.episode_ends[0]))
+        np.testing.assert_array_equal(store.arrays["action"][first], actions)
+        assert list(store.episode_seeds) == [11, 12] and store.attrs["expert_kind"] == "imported"
+        # Frames come from the recorded states: step 30's stored frame is that state rendered, with
+        # the cube where the file puts it.
         np.testing.assert_allclose(env.unwrapped.cube.pose.p[0].numpy(), cube[30, :3], atol=1e-6)
-        np.testing.assert_array_equal(obs["rgb"].shape, (32, 32, 3))
+        np.testing.assert_array_equal(store.arrays["rgb"][30], obs["rgb"])
+        # Stored depth is integer millimetres (the store's depth_scale), which ManiSkill's already is.
+        np.testing.assert_allclose(store.arrays["depth"][30] / store.attrs["depth_scale"], obs["depth"], atol=1e-6)
     finally:
         env.close()
 

@@ -75,6 +75,13 @@ def make_expert(suite: Suite, expert_name: str | None, task: str):
     return name, expert_cls(task, **extra)
 
 
+def _close(expert) -> None:
+    """Experts that hold simulators of their own (a motion planner's twin env) free them here."""
+    close = getattr(expert, "close", None)
+    if close is not None:
+        close()
+
+
 def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, expert_name: str | None = None,
             overwrite: bool = False, image_size: tuple[int, int] | None = None, camera: str | None = None,
             max_attempts: int | None = None, progress: bool = True) -> CollectResult:
@@ -111,6 +118,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
             frames = writer.n_frames
     finally:
         env.close()
+        _close(expert)
     return CollectResult(out, stats, content_hash, frames, time.perf_counter() - started)
 
 
@@ -130,4 +138,5 @@ def expert_success(suite: Suite, task: str, attempts: int, seed: int, *, expert_
             stats.successes += int(episode.success)
     finally:
         env.close()
+        _close(expert)
     return stats

@@ -113,8 +113,9 @@ class ManiSkillEnv(RenderingSuiteEnv):
     def __init__(self, task: str, config: SuiteConfig, *, render: bool, image_size: tuple[int, int], camera: str):
         gym = import_maniskill()
         spec = task_specs(config)[task]
-        if spec.missing():
-            raise HarnessError(f"maniskill task {task} cannot run here: {spec.missing()}")
+        missing = spec.missing()
+        if missing:
+            raise HarnessError(f"maniskill task {task} cannot run here: {missing}")
         if camera not in config.cameras:
             raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
         options = config.simulator_options
@@ -213,8 +214,8 @@ class ManiSkillSuite(Suite):
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
-        specs = task_specs(self.config)
-        unknown = sorted(set(self.tasks) - set(specs))
+        self._specs = task_specs(self.config)
+        unknown = sorted(set(self.tasks) - set(self._specs))
         if unknown:
             raise HarnessError(f"suite {self.name}: no ManiSkill environment named for {', '.join(unknown)} "
                                "(simulator_options.tasks)")
@@ -227,7 +228,7 @@ class ManiSkillSuite(Suite):
                             camera=camera or self.config.camera)
 
     def task_unavailable(self, task: str) -> str | None:
-        return task_specs(self.config)[self.check_task(task)].missing()
+        return self._specs[self.check_task(task)].missing()
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("mani-skill", "sapien", "mplib")}
