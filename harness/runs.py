@@ -2,7 +2,7 @@
 
     <root>/<suite>/<task>/<policy>/<budget>/seed_<k>/
         run.json             the RunRecord: identity, resolved config and hash, dataset, provenance,
-                             evaluation history, metrics, timings, status (running | complete | failed)
+                             evaluation history, metrics, timings, status (running | complete | failed | interrupted)
         eval.jsonl           one line per evaluation during training (epoch, success rate, episodes)
         train.jsonl          one line per epoch (loss, lr, seconds)
         checkpoints/latest.pt   resumable training state
@@ -31,7 +31,7 @@ from harness.budgets import RunConfig
 from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping
 
-STATUSES = ("running", "complete", "failed")
+STATUSES = ("running", "complete", "failed", "interrupted")
 
 
 @dataclass(frozen=True, order=True)
@@ -179,6 +179,14 @@ class RunDir:
         record.status = "failed"
         record.error = f"{exc.__class__.__name__}: {exc}"
         record.traceback = traceback.format_exc(limit=20)
+        self.write_record(record)
+
+    def mark_interrupted(self, record: RunRecord) -> None:
+        """Stopped from outside (Ctrl-C, SIGTERM): not a failure of the run, which resumes from its
+        last checkpoint when asked again."""
+        record.status = "interrupted"
+        record.error = "stopped by Ctrl-C or SIGTERM"
+        record.traceback = None
         self.write_record(record)
 
 

@@ -253,6 +253,20 @@ def test_a_run_held_by_a_live_process_is_skipped_and_a_killed_holder_frees_it(tm
         pass
 
 
+def test_the_grid_summary_counts_a_run_held_elsewhere_as_skipped_not_finished(tmp_path):
+    from harness.jobs.grid import Grid, TrainJob, summary
+
+    identities = [RunIdentity("smoke", "button-press-topdown", "dp", "smoke", seed) for seed in (0, 1, 2)]
+    config = resolve("smoke", "metaworld", "dp")
+    suite = type("S", (), {"name": "smoke"})()
+    grid = Grid(train=[TrainJob(suite, identity.task, config, identity.seed) for identity in identities])
+    outcomes = {str(identities[0]): ("done", ""), str(identities[1]): ("skipped", "in use by another process"),
+                str(identities[2]): ("failed", "boom")}
+    lines = summary(grid, outcomes, tmp_path)
+    assert lines[0] == ("grid: 1 of 3 jobs finished, 1 failed, 1 skipped (held by another live process; "
+                        "run again when it ends)"), lines
+
+
 def test_a_second_collector_waits_for_the_first(tmp_path):
     lock = tmp_path / ".d.zarr.lock"
     holder = subprocess.Popen([sys.executable, "-c", HOLD.replace("time.sleep(60)", "time.sleep(1.5)"), str(lock)],

@@ -77,22 +77,22 @@ class GridBackend(abc.ABC):
 
 
 class _Progress:
-    """One bar over the grid: done / running / failed / queued, with tqdm's ETA."""
+    """One bar over the grid: done / running / failed / skipped (held by another process) / queued,
+    with tqdm's ETA."""
 
     def __init__(self, total: int, enabled: bool):
         self.bar = tqdm(total=total, desc="grid", unit="job", disable=not enabled, file=sys.stdout)
-        self.done = self.failed = 0
+        self.counts = {"done": 0, "failed": 0, "skipped": 0}
         self.total = total
 
     def update(self, running: int, finished: str | None = None, message: str = "") -> None:
         if finished is not None:
-            self.done += finished != "failed"
-            self.failed += finished == "failed"
+            self.counts[finished] += 1
             self.bar.update(1)
             if finished == "failed":
                 self.bar.write(f"failed: {message}")
-        queued = self.total - self.done - self.failed - running
-        self.bar.set_postfix(done=self.done, running=running, failed=self.failed, queued=queued)
+        queued = self.total - sum(self.counts.values()) - running
+        self.bar.set_postfix(**self.counts, running=running, queued=queued)
 
     def close(self) -> None:
         self.bar.close()

@@ -166,8 +166,13 @@ def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -
 
 def summary(grid: Grid, outcomes: dict[str, Any], out_root: Path) -> list[str]:
     """The final lines of a grid: how many ran, failed, were skipped, and where failed runs' logs are."""
-    failed = [job for job in grid.train if outcomes.get(str(job.identity), ("",))[0] == "failed"]
-    lines = [f"grid: {len(grid.train) - len(failed)} of {len(grid.train)} jobs finished, {len(failed)} failed"]
+    def jobs_with(status: str) -> list[TrainJob]:
+        return [job for job in grid.train if outcomes.get(str(job.identity), ("",))[0] == status]
+
+    failed, skipped = jobs_with("failed"), jobs_with("skipped")
+    finished = len(grid.train) - len(failed) - len(skipped)
+    lines = [f"grid: {finished} of {len(grid.train)} jobs finished, {len(failed)} failed"
+             + (f", {len(skipped)} skipped (held by another live process; run again when it ends)" if skipped else "")]
     lines += [f"  failed: {RunDir.of(out_root, job.identity).record_path} (error and traceback inside)"
               for job in failed]
     return lines

@@ -104,8 +104,8 @@ def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRe
         raise HarnessError(f"{run_dir.path} holds a {previous.status} run under another config "
                            f"({'; '.join(changed) or 'hash ' + previous.config_hash}); re-run with --restart to "
                            "start it afresh, or use another --out")
-    if previous.status == "running":
-        print(f"resume {run_dir.path}: it was interrupted (status 'running', no live process holds it)")
+    if previous.status in ("running", "interrupted"):
+        print(f"resume {run_dir.path}: it was interrupted (status {previous.status!r}, no live process holds it)")
     return previous
 
 
@@ -203,8 +203,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory)
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
-    except KeyboardInterrupt as exc:
-        run_dir.mark_failed(record, exc)
+    except KeyboardInterrupt:
+        run_dir.mark_interrupted(record)
         raise
     except Exception as exc:
         run_dir.mark_failed(record, exc)
