@@ -53,12 +53,13 @@ defaults:
   policy_diffusion:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites:
-  # ManiSkill: the paper's horizons (Appendix A), T_o 2, T_a 8, T_p 16. Motion-planned PickCube demos
-  # are 46-86 steps: 30 demos make ~33 batches an epoch, so 60 epochs (~2,000 steps, about the
-  # Meta-World runs' count) with an evaluation every 6; the suite's episode caps.
+  # ManiSkill: the paper's horizons (Appendix A), T_o 2, T_a 8, T_p 16. 30 motion-planned PickCube
+  # demos make 47 training windows' batches an epoch (`harness run --dry-run`: 2,820 steps for 60
+  # epochs), so 40 epochs (1,880 steps, within the Meta-World runs' 1,550-2,100) with an evaluation
+  # every 4; the suite's episode caps.
   maniskill:
     horizons: {obs: 2, action: 8, pred: 16}
-    train: {epochs: 60, eval_every_epochs: 6, checkpoint_every_epochs: 6}
+    train: {epochs: 40, eval_every_epochs: 4, checkpoint_every_epochs: 4}
   # robosuite (not in the paper): Diffusion Policy's robomimic horizons, T_o 2, T_a 8, T_p 16.
   # The scripted demos are short (Lift ~40 steps: 30 demos make 15 batches an epoch), so 150 epochs
   # (2,250 steps, about the Meta-World runs' count) with an evaluation every 15. Episodes stop at 120
