@@ -15,11 +15,11 @@ Prints numbers (seconds and ratios measured in this one run), never asserts on t
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
 import torch
+from timing import median_seconds  # bench/ is this script's sys.path[0]
 
 from harness.budgets import parse_options, resolve, with_options
 from harness.devices import autocast
@@ -40,16 +40,6 @@ def synthetic_batch(config, batch_size: int) -> dict[str, torch.Tensor]:
             "proprio": torch.randn(batch_size, t_o, 4),
             "point_cloud_ideal": points, "point_cloud_no_ideal": points,
             "action": torch.rand(batch_size, t_p, 4) * 2 - 1}
-
-
-def median_seconds(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times)
 
 
 def model_latency(budget: str, policy_name: str, repeats: int, train: bool = True,
