@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import logging
 import signal
 import sys
 import threading
@@ -625,6 +626,13 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
+def _abandon_pending_io() -> None:
+    """After Ctrl-C or SIGTERM, zarr's reads still in flight on its I/O thread are abandoned on
+    purpose; asyncio would log each as "Task was destroyed but it is pending!" when the interpreter
+    exits, burying the one line that says why the process stopped."""
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+
+
 def main(argv: list[str] | None = None) -> int:
     in_main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
@@ -635,9 +643,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except Terminated:
+        _abandon_pending_io()
         print("error: terminated (SIGTERM)", file=sys.stderr)
         return 143
     except KeyboardInterrupt:
+        _abandon_pending_io()
         print("error: interrupted", file=sys.stderr)
         return 130
     finally:

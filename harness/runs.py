@@ -181,11 +181,11 @@ class RunDir:
         record.traceback = traceback.format_exc(limit=20)
         self.write_record(record)
 
-    def mark_interrupted(self, record: RunRecord) -> None:
+    def mark_interrupted(self, record: RunRecord, exc: BaseException) -> None:
         """Stopped from outside (Ctrl-C, SIGTERM): not a failure of the run, which resumes from its
         last checkpoint when asked again."""
         record.status = "interrupted"
-        record.error = "stopped by Ctrl-C or SIGTERM"
+        record.error = f"{exc.__class__.__name__}: stopped from outside (Ctrl-C or SIGTERM)"
         record.traceback = None
         self.write_record(record)
 

@@ -103,6 +103,7 @@ def test_sigterm_stops_the_grid_and_a_rerun_redoes_nothing_finished(data, tmp_pa
     finished = record(out, 0)
     # stopped from outside, not failed: no traceback, and the re-run says it resumes an interrupted run
     assert record(out, 1)["status"] == "interrupted" and record(out, 1)["traceback"] is None
+    assert record(out, 1)["error"].startswith("Terminated")
     rerun = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
     output = rerun.communicate(timeout=900)[0]
     assert rerun.returncode == 0, output

@@ -4,6 +4,7 @@ written is lost, a run resumes only under its own config, stores are verified, r
 import dataclasses
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -265,6 +266,36 @@ def test_the_grid_summary_counts_a_run_held_elsewhere_as_skipped_not_finished(tm
     lines = summary(grid, outcomes, tmp_path)
     assert lines[0] == ("grid: 1 of 3 jobs finished, 1 failed, 1 skipped (held by another live process; "
                         "run again when it ends)"), lines
+
+
+READ_FOREVER = """
+import argparse, sys
+from harness import cli
+from harness.data.demo_store import DemoDataset
+
+def read_forever(args):
+    arrays = DemoDataset(sys.argv[1]).arrays
+    print("reading", flush=True)
+    while True:
+        for start in range(0, arrays["rgb"].shape[0], 3):
+            arrays["rgb"][start:start + 3]
+
+parser = argparse.ArgumentParser()
+parser.set_defaults(func=read_forever)
+cli.build_parser = lambda: parser
+sys.exit(cli.main([]))
+"""
+
+
+def test_sigterm_during_zarr_reads_prints_one_line_not_asyncio_noise(tmp_path):
+    write_random_store(tmp_path / "d.zarr", (32, 32), episodes=4, length=40)
+    proc = subprocess.Popen([sys.executable, "-c", READ_FOREVER, str(tmp_path / "d.zarr")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "reading"
+    time.sleep(1.0)  # reads in flight on zarr's I/O thread
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and err.strip().splitlines() == ["error: terminated (SIGTERM)"], err
 
 
 def test_a_second_collector_waits_for_the_first(tmp_path):

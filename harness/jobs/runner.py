@@ -203,8 +203,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory)
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
-    except KeyboardInterrupt:
-        run_dir.mark_interrupted(record)
+    except KeyboardInterrupt as exc:
+        run_dir.mark_interrupted(record, exc)
         raise
     except Exception as exc:
         run_dir.mark_failed(record, exc)
