@@ -63,14 +63,18 @@ def measure_ours(spec: dict) -> dict:
     defaults["diffusion"] = {"train_timesteps": spec["train_timesteps"], "inference_timesteps": spec["inference_steps"],
                              "sampler": "ddim", "prediction_type": "epsilon"}
     defaults["train"]["batch_size"] = spec["batch"]
+    # Our keypoint count is robomimic's 32 (policies/common/vision.py, KEYPOINTS), not an option: the
+    # spec's `keypoints` sets LeRobot's and, as LeRobot does, the feature size after the keypoints.
+    if spec["keypoints"] != 32:
+        raise SystemExit("error: our DP's spatial softmax has 32 keypoints; the spec must say 32")
     defaults["policies"]["dp"] = {"encoder": "resnet18", "feature_dim": 2 * spec["keypoints"],
                                   "crop_fraction": spec["crop"] / spec["image"], "down_dims": spec["down_dims"],
                                   "kernel_size": spec["kernel_size"], "step_embed_dim": spec["step_embed_dim"]}
     config = resolve(budget, "metaworld", "dp")
     policy = build_policy(config, policy_context(config, SuiteConfig.packaged("metaworld"), spec["action_dim"],
                                                  spec["state_dim"]))
-    policy.fit_normalizer({k: {"min": -np.ones(spec["action_dim"]), "max": np.ones(spec["action_dim"])}
-                           for k in ("action", "proprio")})
+    policy.fit_normalizer({key: {"min": -np.ones(spec[dim]), "max": np.ones(spec[dim])}
+                           for key, dim in (("action", "action_dim"), ("proprio", "state_dim"))})
     b, t_o, t_p, size = spec["batch"], spec["obs_steps"], spec["horizon"], spec["image"]
     batch = {"rgb": torch.randint(0, 255, (b, t_o, size, size, 3), dtype=torch.uint8),
              "proprio": torch.randn(b, t_o, spec["state_dim"]),
@@ -140,6 +144,7 @@ def main() -> None:
                      "lerobot_parameters": samples["lerobot"][0]["parameters"],
                      "ours_torch": samples["ours"][0]["torch"], "lerobot_torch": samples["lerobot"][0]["torch"],
                      "lerobot_version": samples["lerobot"][0]["version"], "threads": samples["ours"][0]["threads"],
+                     "lerobot_threads": samples["lerobot"][0]["threads"],
                      "batch": spec["batch"], "rounds": args.rounds, "repeats": args.repeats})
     print("\n| size | train samples/s, ours | LeRobot | ours / LeRobot (goal >= 2) | chunk ms, ours | LeRobot "
           "| ours / LeRobot (goal <= 0.5) | parameters, ours / LeRobot |")
@@ -151,7 +156,8 @@ def main() -> None:
               f"{r['ours_parameters'] / 1e6:.2f}M / {r['lerobot_parameters'] / 1e6:.2f}M |")
     first = rows[0]
     print(f"torch {first['ours_torch']} (ours) and {first['lerobot_torch']} (lerobot {first['lerobot_version']}), "
-          f"{first['threads']} threads each, batch {first['batch']}, medians of {args.repeats} steps over "
+          f"{first['threads']} threads (ours) and {first['lerobot_threads']} (LeRobot), "
+          f"batch {first['batch']}, medians of {args.repeats} steps over "
           f"{args.rounds} alternating rounds")
     if args.out:
         from harness.atomic import write_text_atomic

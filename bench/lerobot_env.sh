@@ -4,11 +4,14 @@
 # lerobot 0.4.4 (the newest for Python 3.11) pins torch<2.11, and its DiffusionPolicy needs a
 # torchvision that has no wheel matching this project's torch 2.13.0+cpu; torch 2.14.1 with
 # torchvision 0.29.1 works, with lerobot installed without its pins and its runtime needs by hand.
+# The two sides thus run different torch builds (ours 2.13.0+cpu, LeRobot's 2.14.1 as pip resolves
+# it: PyPI's Linux default, the CUDA build, which runs on the CPU too); the comparison prints both.
+# TORCH_INDEX=https://download.pytorch.org/whl/cpu takes the CPU build where that index is reachable.
 set -euo pipefail
 VENV=${1:-.venv-lerobot}
 PYTHON=${PYTHON:-python3.11}
 "$PYTHON" -m venv "$VENV"
-"$VENV/bin/pip" install -q torch==2.14.1 torchvision==0.29.1
+"$VENV/bin/pip" install -q torch==2.14.1 torchvision==0.29.1 ${TORCH_INDEX:+--index-url "$TORCH_INDEX"}
 pins=$(mktemp)
 trap 'rm -f "$pins"' EXIT
 printf 'torch==2.14.1\ntorchvision==0.29.1\n' > "$pins"

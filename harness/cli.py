@@ -626,11 +626,18 @@ def _terminate(signum, frame):
     raise Terminated()
 
 
-def _abandon_pending_io() -> None:
+class _AbandonedTasks(logging.Filter):
+    """Drops asyncio's "Task was destroyed but it is pending!" and nothing else."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Task was destroyed but it is pending")
+
+
+def _silence_abandoned_reads() -> None:
     """After Ctrl-C or SIGTERM, zarr's reads still in flight on its I/O thread are abandoned on
     purpose; asyncio would log each as "Task was destroyed but it is pending!" when the interpreter
-    exits, burying the one line that says why the process stopped."""
-    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
+    exits, burying the one line that says why the process stopped. Other asyncio errors still show."""
+    logging.getLogger("asyncio").addFilter(_AbandonedTasks())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -643,11 +650,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except Terminated:
-        _abandon_pending_io()
+        _silence_abandoned_reads()
         print("error: terminated (SIGTERM)", file=sys.stderr)
         return 143
     except KeyboardInterrupt:
-        _abandon_pending_io()
+        _silence_abandoned_reads()
         print("error: interrupted", file=sys.stderr)
         return 130
     finally:

@@ -185,7 +185,8 @@ class RunDir:
         """Stopped from outside (Ctrl-C, SIGTERM): not a failure of the run, which resumes from its
         last checkpoint when asked again."""
         record.status = "interrupted"
-        record.error = f"{exc.__class__.__name__}: stopped from outside (Ctrl-C or SIGTERM)"
+        signal = "SIGTERM" if exc.__class__.__name__ == "Terminated" else "Ctrl-C"
+        record.error = f"{exc.__class__.__name__}: stopped by {signal}"
         record.traceback = None
         self.write_record(record)
 

@@ -103,13 +103,12 @@ def test_sigterm_stops_the_grid_and_a_rerun_redoes_nothing_finished(data, tmp_pa
     finished = record(out, 0)
     # stopped from outside, not failed: no traceback, and the re-run says it resumes an interrupted run
     assert record(out, 1)["status"] == "interrupted" and record(out, 1)["traceback"] is None
-    assert record(out, 1)["error"].startswith("Terminated")
+    assert record(out, 1)["error"] == "Terminated: stopped by SIGTERM"
     rerun = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
     output = rerun.communicate(timeout=900)[0]
     assert rerun.returncode == 0, output
     assert f"skip {run_dir(out, 0)} (complete)" in output
-    assert f"resume {run_dir(out, 1)}: it was interrupted (status 'interrupted'" in output or \
-        not (run_dir(out, 1) / "checkpoints" / "latest.pt").exists()
+    assert f"resume {run_dir(out, 1)} " in output and "it was interrupted (status 'interrupted'" in output
     assert record(out, 0) == finished  # not redone, not even rewritten
     assert record(out, 1)["status"] == "complete"
 

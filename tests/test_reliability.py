@@ -127,7 +127,11 @@ def test_resume_under_another_config_names_the_difference_and_restart_starts_afr
     assert _prepare_run_dir(run_dir, changed, restart=False) is None  # nothing trained yet: a fresh start
     run_dir.checkpoint.with_name("aside.pt").rename(run_dir.checkpoint)
     assert _prepare_run_dir(run_dir, config, restart=False).config_hash == config.hash()
-    assert "interrupted" in capsys.readouterr().out  # status 'running' with no live holder
+    assert "from its checkpoint: it was interrupted (status 'running'" in capsys.readouterr().out  # no live holder
+    run_dir.checkpoint.rename(run_dir.checkpoint.with_name("aside.pt"))
+    assert _prepare_run_dir(run_dir, config, restart=False) is not None  # its record, with no weights to load
+    assert "afresh (it stopped before its first checkpoint)" in capsys.readouterr().out
+    run_dir.checkpoint.with_name("aside.pt").rename(run_dir.checkpoint)
     assert _prepare_run_dir(run_dir, changed, restart=True) is None
     assert not run_dir.checkpoint.exists() and not run_dir.record_path.exists()
 

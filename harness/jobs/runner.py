@@ -105,7 +105,10 @@ def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRe
                            f"({'; '.join(changed) or 'hash ' + previous.config_hash}); re-run with --restart to "
                            "start it afresh, or use another --out")
     if previous.status in ("running", "interrupted"):
-        print(f"resume {run_dir.path}: it was interrupted (status {previous.status!r}, no live process holds it)")
+        where = ("from its checkpoint" if run_dir.checkpoint.exists()
+                 else "afresh (it stopped before its first checkpoint)")
+        print(f"resume {run_dir.path} {where}: it was interrupted (status {previous.status!r}, no live process "
+              "holds it)")
     return previous
 
 

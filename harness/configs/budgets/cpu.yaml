@@ -54,8 +54,7 @@ defaults:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites:
   # ManiSkill: the paper's horizons (Appendix A), T_o 2, T_a 8, T_p 16. 30 motion-planned PickCube
-  # demos make 47 training windows' batches an epoch (`harness run --dry-run`: 2,820 steps for 60
-  # epochs), so 40 epochs (1,880 steps, within the Meta-World runs' 1,550-2,100) with an evaluation
+  # demos make 47 batches of 64 an epoch (`harness run --dry-run`: 2,820 steps for 60 epochs), so 40 epochs (1,880 steps, within the Meta-World runs' 1,550-2,100) with an evaluation
   # every 4; the suite's episode caps.
   maniskill:
     horizons: {obs: 2, action: 8, pred: 16}
