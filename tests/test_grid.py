@@ -128,6 +128,8 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     # The headline command plans the paper's Table 1 methods: 4 policies x 3 seeds x (21 Meta-World
     # tasks + ManiSkill's PickCube and PegInsertionSide at two success levels).
     assert proc.returncode == 0 and "288 training jobs" in output, output
+    # no demos yet: the step count is a guess, and says so
+    assert "steps each (guessing 100 frames a demo until its demos exist)" in output
     assert output.startswith("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods")
     # ManiSkill's tasks that cannot run here stay listed, each with its reason.
     assert "skipped: task maniskill/Hang: a ManiSkill2 soft-body task" in output

@@ -89,6 +89,7 @@ def job_state(job: TrainJob, out_root: Path) -> str:
 @dataclass(frozen=True)
 class CostEstimate:
     steps: int  # optimiser steps of one run
+    steps_guessed: bool  # from FRAMES_PER_DEMO_GUESS: the demos are not collected yet
     seconds: float | None  # wall seconds of one run, from measured runs of the policy at the budget
     source: str
 
@@ -106,14 +107,15 @@ def estimate_costs(grid: Grid, out_root: Path, data_root: Path) -> dict[tuple[st
         key = (job.config.policy, job.config.budget)
         if key in estimates:
             continue
-        frames = _cached_frames(job.collect.path(data_root)) or job.config.demos * FRAMES_PER_DEMO_GUESS
+        cached = _cached_frames(job.collect.path(data_root))
+        frames = cached or job.config.demos * FRAMES_PER_DEMO_GUESS
         steps = job.config.train.epochs * math.ceil(frames / job.config.train.batch_size)
         if measured.get(key):
             seconds_per_step = statistics.median(s / n for s, n in measured[key])
-            estimates[key] = CostEstimate(steps, steps * seconds_per_step,
+            estimates[key] = CostEstimate(steps, not cached, steps * seconds_per_step,
                                           f"{len(measured[key])} finished run(s) here")
         else:
-            estimates[key] = CostEstimate(steps, None, "no finished run of this policy at this budget yet")
+            estimates[key] = CostEstimate(steps, not cached, None, "no finished run of this policy at this budget yet")
     return estimates
 
 
@@ -147,8 +149,9 @@ def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -
     for (policy, budget), cost in costs.items():
         jobs = remaining.get((policy, budget), 0)
         per_job = f"{cost.seconds / 3600:.2f} h" if cost.seconds is not None else "unmeasured"
-        lines.append(f"  {policy} @ {budget}: {jobs} job(s) to run, {cost.steps:,} steps each, {per_job} each "
-                     f"({cost.source})")
+        steps = (f"~{cost.steps:,} steps each (guessing {FRAMES_PER_DEMO_GUESS} frames a demo until its demos "
+                 "exist)" if cost.steps_guessed else f"{cost.steps:,} steps each")
+        lines.append(f"  {policy} @ {budget}: {jobs} job(s) to run, {steps}, {per_job} each ({cost.source})")
         if cost.seconds is None:
             unknown.append(policy)
         else:

@@ -54,8 +54,10 @@ defaults:
     dp3: {prediction_type: sample, inference_timesteps: 10}
 suites:
   # ManiSkill: the paper's horizons (Appendix A), T_o 2, T_a 8, T_p 16. 30 motion-planned PickCube
-  # demos make 47 batches of 64 an epoch (`harness run --dry-run`: 2,820 steps for 60 epochs), so 40 epochs (1,880 steps, within the Meta-World runs' 1,550-2,100) with an evaluation
-  # every 4; the suite's episode caps.
+  # demos (2,076 frames) make 30 batches of 64 an epoch, so 40 epochs are 1,200 steps, with an
+  # evaluation every 4; the suite's episode caps. That is fewer steps than the Meta-World runs'
+  # 1,550-2,100 (60 epochs would match them): H3DP's step costs ~1.3 s here at T_p 16 and 84x84, and
+  # 40 epochs keep H3DP, DP and DP3 on PickCube within one sitting (an hour and a half).
   maniskill:
     horizons: {obs: 2, action: 8, pred: 16}
     train: {epochs: 40, eval_every_epochs: 4, checkpoint_every_epochs: 4}
