@@ -195,7 +195,7 @@ def test_inference_bench_and_asynchronous_evaluation(smoke_run, tmp_path):
     assert [e["seed"] for e in result["episodes"]] == [1_000_000_000, 1_000_000_001]  # the same initial states
 
 
-def test_sigterm_marks_the_run_failed_and_leaves_no_worker_processes(smoke_run, tmp_path):
+def test_sigterm_marks_the_run_interrupted_and_leaves_no_worker_processes(smoke_run, tmp_path):
     import os
     import signal
     import subprocess
@@ -226,7 +226,7 @@ def test_sigterm_marks_the_run_failed_and_leaves_no_worker_processes(smoke_run, 
     _, stderr = process.communicate(timeout=120)
     assert process.returncode == 143 and "terminated" in stderr
     run = json.loads((record.parent / "run.json").read_text())
-    assert run["status"] == "failed" and run["error"].startswith("Terminated")
+    assert run["status"] == "interrupted" and run["error"] == "Terminated: stopped by SIGTERM"
     time.sleep(1)
     for pid in children:
         alive = os.path.exists(f"/proc/{pid}") and "Z" not in open(f"/proc/{pid}/stat").read().split()[2]
