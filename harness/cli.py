@@ -637,7 +637,10 @@ def _silence_abandoned_reads() -> None:
     """After Ctrl-C or SIGTERM, zarr's reads still in flight on its I/O thread are abandoned on
     purpose; asyncio would log each as "Task was destroyed but it is pending!" when the interpreter
     exits, burying the one line that says why the process stopped. Other asyncio errors still show."""
-    logging.getLogger("asyncio").addFilter(_AbandonedTasks())
+    logging.getLogger("asyncio").addFilter(_ABANDONED_TASKS)  # one instance: a second call adds nothing
+
+
+_ABANDONED_TASKS = _AbandonedTasks()
 
 
 def main(argv: list[str] | None = None) -> int:
