@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from harness.errors import HarnessError
-from harness.suites.base import SuiteConfig
-from harness.suites.maniskill import import_maniskill, task_specs
+from harness.suites.base import SuiteConfig, read_simulator_options
+from harness.suites.maniskill import ManiSkillOptions, import_maniskill, task_specs
 
 # ManiSkill environment -> the name of its solution in mani_skill.examples.motionplanning.panda.solutions
 SOLUTIONS = {"PickCube-v1": "solvePickCube", "StackCube-v1": "solveStackCube",
@@ -40,12 +40,12 @@ class ManiSkillMotionPlanningExpert:
         gym = import_maniskill()
         from mani_skill.examples.motionplanning.panda import solutions
 
-        options = config.simulator_options
+        options = read_simulator_options(config, ManiSkillOptions)
         self.task = task
         self._solve = getattr(solutions, SOLUTIONS[spec.env_id])
         self._twin = _RecordedActions(gym.make(
-            spec.env_id, obs_mode="none", control_mode=options["control_mode"], sim_backend=options["sim_backend"],
-            render_backend=options["render_backend"], max_episode_steps=10 * spec.max_episode_steps))
+            spec.env_id, obs_mode="none", control_mode=options.control_mode, sim_backend=options.sim_backend,
+            render_backend=options.render_backend, max_episode_steps=10 * spec.max_episode_steps))
         self._plan: list[np.ndarray] = []
         self._step = 0
 

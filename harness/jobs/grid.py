@@ -110,7 +110,7 @@ def estimate_costs(grid: Grid, out_root: Path, data_root: Path) -> dict[tuple[st
         cached = _cached_frames(job.collect.path(data_root))
         # Where every episode runs to its cap (success scored at the last step), a demo's length is known.
         full_length = job.suite.config.success_rule == "final"
-        frames = cached or job.config.demos * (job.suite.config.max_episode_steps if full_length
+        frames = cached or job.config.demos * (job.suite.episode_cap(job.task) if full_length
                                                else FRAMES_PER_DEMO_GUESS)
         guessed = not cached and not full_length
         steps = job.config.train.epochs * math.ceil(frames / job.config.train.batch_size)

@@ -34,7 +34,7 @@ import numpy as np
 from harness import gl
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
-from harness.suites.base import Suite, SuiteConfig
+from harness.suites.base import Suite, SuiteConfig, read_simulator_options
 from harness.suites.mujoco_camera import MujocoSuiteEnv
 
 
@@ -63,13 +63,13 @@ TASKS = {
 DENSE_REWARDS = ("original", "installed")
 
 
-def dense_reward(config: SuiteConfig) -> str:
-    """The suite's `simulator_options.dense_reward` (default `original`), or one HarnessError."""
-    reward = config.simulator_options.get("dense_reward", "original")
-    if reward not in DENSE_REWARDS:
-        raise HarnessError(f"suite {config.name}: simulator_options.dense_reward {reward!r} is not one of "
-                           f"{', '.join(DENSE_REWARDS)}")
-    return reward
+@dataclass(frozen=True)
+class AdroitOptions:
+    dense_reward: str = "original"  # one of DENSE_REWARDS: the original tasks' reward, or the package's
+
+    def __post_init__(self):
+        if self.dense_reward not in DENSE_REWARDS:
+            raise ValueError(f"dense_reward {self.dense_reward!r} is not one of {', '.join(DENSE_REWARDS)}")
 
 
 def import_adroit():
@@ -96,7 +96,8 @@ class AdroitEnv(MujocoSuiteEnv):
         gym = import_adroit()
         # The unwrapped env: our rollout loop owns the episode cap (gymnasium's TimeLimit would too).
         self._env = gym.make(TASKS[task].env_id).unwrapped
-        self._approach = TASKS[task].approach if dense_reward(config) == "original" else None
+        options = read_simulator_options(config, AdroitOptions)
+        self._approach = TASKS[task].approach if options.dense_reward == "original" else None
         self.action_dim = int(self._env.action_space.shape[0])
         self._init_mujoco(self._env.model, self._env.data, config, task, render=render, camera=camera,
                           image_size=image_size)
@@ -124,6 +125,7 @@ class AdroitSuite(Suite):
     """Adroit (gymnasium-robotics, MuJoCo): Door, Hammer, Pen (the paper's) and Relocate; RGB-D."""
 
     config_name = "adroit"
+    options_type = AdroitOptions
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
@@ -131,7 +133,6 @@ class AdroitSuite(Suite):
         if unknown:
             raise HarnessError(f"suite {self.name}: no Adroit environment for {', '.join(unknown)}; "
                                f"known: {', '.join(TASKS)}")
-        dense_reward(self.config)  # checked up front, before any env is made
 
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
                  camera: str | None = None) -> AdroitEnv:

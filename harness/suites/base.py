@@ -13,13 +13,15 @@ from __future__ import annotations
 import abc
 from dataclasses import dataclass, field
 from importlib import resources
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import yaml
 
 from harness.errors import HarnessError
-from harness.schema import check_keys
+from harness.schema import check_keys, from_mapping
+
+OptionsT = TypeVar("OptionsT")
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,17 @@ class SuiteConfig:
         return cls.from_yaml_text(cls._packaged_text(name), f"suite config {name}.yaml")
 
 
+@dataclass(frozen=True)
+class NoSimulatorOptions:
+    """The simulator options of a suite whose simulator takes none (Meta-World)."""
+
+
+def read_simulator_options(config: SuiteConfig, options_type: type[OptionsT]) -> OptionsT:
+    """A suite config's `simulator_options` as its simulator's typed options: a misspelled, missing or
+    mistyped key is one HarnessError (a misspelling would otherwise leave a default in force unseen)."""
+    return from_mapping(options_type, config.simulator_options, f"suite {config.name}: simulator_options")
+
+
 class SuiteEnv(abc.ABC):
     """One task of one suite, rendering RGB-D from one camera."""
 
@@ -192,9 +205,11 @@ class Suite(abc.ABC):
     """A set of tasks on one simulator, with groups as in the paper's tables."""
 
     config_name: str
+    options_type: type = NoSimulatorOptions  # the dataclass its `simulator_options` must fit
 
     def __init__(self, config: SuiteConfig | None = None):
         self.config = config or SuiteConfig.packaged(self.config_name)
+        read_simulator_options(self.config, self.options_type)  # checked up front, before any env is made
 
     @property
     def name(self) -> str:
@@ -237,6 +252,10 @@ class Suite(abc.ABC):
         if not resolved:
             raise HarnessError(f"no tasks in {spec!r}")
         return list(resolved)
+
+    def episode_cap(self, task: str) -> int:
+        """The protocol's episode cap of one task (the suite's, unless its tasks name their own)."""
+        return self.config.max_episode_steps
 
     @abc.abstractmethod
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,

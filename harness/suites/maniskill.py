@@ -22,7 +22,8 @@ import numpy as np
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.provenance import REPO_ROOT
-from harness.suites.base import CameraModel, RenderingSuiteEnv, Suite, SuiteConfig
+from harness.schema import from_mapping
+from harness.suites.base import CameraModel, RenderingSuiteEnv, Suite, SuiteConfig, read_simulator_options
 from harness.suites.pointcloud import PointCloudSpec, point_clouds
 
 SUCCESS_LEVELS = ("success", "grasp")
@@ -48,16 +49,15 @@ def import_maniskill():
 
 @dataclass(frozen=True)
 class ManiSkillTask:
-    env_id: str | None
-    max_episode_steps: int
+    env_id: str | None = None
+    max_episode_steps: int = 0
     success: str = "success"
     assets: str | None = None  # a folder under MS_ASSET_DIR the task needs
     unavailable: str | None = None  # why the task cannot exist here at all
 
     @classmethod
     def from_options(cls, task: str, raw: dict[str, Any]) -> ManiSkillTask:
-        spec = cls(env_id=raw.get("env_id"), max_episode_steps=int(raw.get("max_episode_steps", 0)),
-                   success=raw.get("success", "success"), assets=raw.get("assets"), unavailable=raw.get("unavailable"))
+        spec = from_mapping(cls, raw, f"maniskill task {task}")
         if spec.unavailable is None and (spec.env_id is None or spec.max_episode_steps < 1):
             raise HarnessError(f"maniskill task {task}: needs env_id and max_episode_steps >= 1, or `unavailable`")
         if spec.success not in SUCCESS_LEVELS:
@@ -74,9 +74,17 @@ class ManiSkillTask:
         return None
 
 
+@dataclass(frozen=True)
+class ManiSkillOptions:
+    sim_backend: str  # cpu (physx_cuda needs a GPU)
+    render_backend: str
+    control_mode: str  # the motion planners' (and ManiSkill's official demos'): pd_joint_pos
+    tasks: dict[str, Any]  # task -> its ManiSkillTask fields
+
+
 def task_specs(config: SuiteConfig) -> dict[str, ManiSkillTask]:
-    raw = config.simulator_options.get("tasks", {})
-    return {task: ManiSkillTask.from_options(task, raw.get(task, {})) for task in raw}
+    tasks = read_simulator_options(config, ManiSkillOptions).tasks
+    return {task: ManiSkillTask.from_options(task, raw or {}) for task, raw in tasks.items()}
 
 
 def _numpy(tree):
@@ -118,7 +126,7 @@ class ManiSkillEnv(RenderingSuiteEnv):
             raise HarnessError(f"maniskill task {task} cannot run here: {missing}")
         if camera not in config.cameras:
             raise HarnessError(f"unknown camera {camera!r}; known: {', '.join(config.cameras)}")
-        options = config.simulator_options
+        options = read_simulator_options(config, ManiSkillOptions)
         self.task, self.spec, self.camera = task, spec, camera
         self.max_episode_steps = spec.max_episode_steps
         self.success_rule = config.success_rule
@@ -128,8 +136,8 @@ class ManiSkillEnv(RenderingSuiteEnv):
         self._height, self._width = image_size
         try:
             self._env = gym.make(
-                spec.env_id, obs_mode="rgbd" if render else "state_dict", control_mode=options["control_mode"],
-                sim_backend=options["sim_backend"], render_backend=options["render_backend"],
+                spec.env_id, obs_mode="rgbd" if render else "state_dict", control_mode=options.control_mode,
+                sim_backend=options.sim_backend, render_backend=options.render_backend,
                 sensor_configs=dict(width=self._width, height=self._height),
                 # Our rollout loop owns the episode cap; ManiSkill's own limit never truncates one.
                 max_episode_steps=10 * spec.max_episode_steps)
@@ -211,6 +219,7 @@ class ManiSkillSuite(Suite):
     """ManiSkill3 on the CPU: PickCube, StackCube, PegInsertionSide (grasp / align), TurnFaucet."""
 
     config_name = "maniskill"
+    options_type = ManiSkillOptions
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
@@ -219,6 +228,9 @@ class ManiSkillSuite(Suite):
         if unknown:
             raise HarnessError(f"suite {self.name}: no ManiSkill environment named for {', '.join(unknown)} "
                                "(simulator_options.tasks)")
+
+    def episode_cap(self, task: str) -> int:
+        return self._specs[self.check_task(task)].max_episode_steps
 
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
                  camera: str | None = None) -> ManiSkillEnv:

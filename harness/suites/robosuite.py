@@ -26,7 +26,7 @@ import numpy as np
 from harness import gl
 from harness.budgets import native_image_size
 from harness.errors import HarnessError
-from harness.suites.base import Suite, SuiteConfig
+from harness.suites.base import Suite, SuiteConfig, read_simulator_options
 from harness.suites.mujoco_camera import MujocoSuiteEnv
 
 # Proprioception as robomimic's low-dimensional observation has it: end-effector position,
@@ -87,6 +87,13 @@ def import_robosuite():
     return robosuite
 
 
+@dataclass(frozen=True)
+class RobosuiteOptions:
+    robot: str  # e.g. Panda
+    controller: str  # the arm controller the robot's default composite controller must use (OSC_POSE)
+    control_freq: int  # Hz
+
+
 class RobosuiteEnv(MujocoSuiteEnv):
     action_dim = 7
 
@@ -94,17 +101,17 @@ class RobosuiteEnv(MujocoSuiteEnv):
         robosuite = import_robosuite()
         from robosuite.controllers import load_composite_controller_config
 
-        options = config.simulator_options
+        options = read_simulator_options(config, RobosuiteOptions)
         self._spec = TASKS[task]
-        controller = load_composite_controller_config(robot=options["robot"])
+        controller = load_composite_controller_config(robot=options.robot)
         arm = next(iter(controller["body_parts"].values()))
-        if arm["type"] != options["controller"]:
-            raise HarnessError(f"robosuite's default {options['robot']} arm controller is {arm['type']}, "
-                               f"not the suite's {options['controller']}")
+        if arm["type"] != options.controller:
+            raise HarnessError(f"robosuite's default {options.robot} arm controller is {arm['type']}, "
+                               f"not the suite's {options.controller}")
         self._env = robosuite.make(
-            self._spec.env_name, robots=options["robot"], controller_configs=controller,
+            self._spec.env_name, robots=options.robot, controller_configs=controller,
             has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=True,
-            control_freq=options["control_freq"], reward_shaping=True,  # dense reward: what RL experts learn from
+            control_freq=options.control_freq, reward_shaping=True,  # dense reward: what RL experts learn from
             # Our rollout loop owns the episode cap; robosuite's own horizon never ends an episode.
             horizon=10 * config.max_episode_steps, ignore_done=True, hard_reset=False,
             # robosuite draws object sizes (Lift's cube: 2.0-2.2 cm) from env.rng when it builds the
@@ -146,6 +153,7 @@ class RobosuiteSuite(Suite):
     """robosuite 1.5 (MuJoCo), Panda with OSC_POSE: Lift, Stack, PickPlaceCan, Door; RGB-D."""
 
     config_name = "robosuite"
+    options_type = RobosuiteOptions
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
