@@ -130,6 +130,26 @@ def test_diffusion_gradient_reaches_the_encoders_through_the_final_scale():
     assert refiner.grad is not None and refiner.grad.abs().sum() > 0
 
 
+def test_the_encoders_channels_last_layout_changes_no_feature_and_no_gradient():
+    # The layout is a speed choice (bench/grouped_conv_layout.py): the same convolutions in NCHW give
+    # the same features and weight gradients, to float rounding.
+    policy, batch = make_policy()
+    layers = policy.layer_images(batch["rgb"].flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0,
+                                 batch["depth"].flatten(0, 1))
+    results = {}
+    for layout in (torch.channels_last, torch.contiguous_format):
+        policy.encoder.memory_format = layout
+        policy.encoder.zero_grad()
+        features = policy.encoder(layers)
+        (features * torch.linspace(-1, 1, features.numel()).view_as(features)).sum().backward()
+        results[layout] = features.detach(), [p.grad.clone() for p in policy.encoder.parameters()]
+    (nhwc, nhwc_grads), (nchw, nchw_grads) = results.values()
+    assert nhwc.is_contiguous() and nhwc.shape == nchw.shape
+    torch.testing.assert_close(nhwc, nchw, rtol=1e-4, atol=1e-5)
+    for a, b in zip(nhwc_grads, nchw_grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-3, atol=1e-4 * float(b.abs().max()))  # summed over the batch
+
+
 def test_consistency_loss_trains_codebooks():
     policy, batch = make_policy()
     _, consistency, _ = policy.encode(batch)

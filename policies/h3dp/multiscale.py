@@ -31,6 +31,11 @@ class GroupedResBlock(nn.Module):
 class LayeredEncoder(nn.Module):
     """N VQGAN-style encoders (stride-2 convs, residual blocks, GroupNorm, SiLU) as grouped convs."""
 
+    # Channels-last: on a CPU, oneDNN's weight gradient of the first grouped conv (4 input channels per
+    # group) is ~50x slower in NCHW than in NHWC, most of an H3DP training step; the same convolutions,
+    # the same results to float rounding. bench/grouped_conv_layout.py times both.
+    memory_format = torch.channels_last
+
     def __init__(self, layers: int, in_channels: int, widths: tuple[int, ...], out_channels: int,
                  out_size: tuple[int, int]):
         super().__init__()
@@ -45,6 +50,6 @@ class LayeredEncoder(nn.Module):
     def forward(self, layer_images: torch.Tensor) -> torch.Tensor:
         """(B, M, C_in, H, W) -> f (B, M, C, h_K, w_K)."""
         b, m = layer_images.shape[:2]
-        features = self.net(layer_images.flatten(1, 2))
-        features = F.adaptive_avg_pool2d(features, self.out_size)
+        features = self.net(layer_images.flatten(1, 2).contiguous(memory_format=self.memory_format))
+        features = F.adaptive_avg_pool2d(features, self.out_size).contiguous()
         return features.view(b, m, self.out_channels, *self.out_size)
