@@ -71,6 +71,22 @@ def source_hash(files: tuple[str, ...]) -> str:
 
 
 @functools.lru_cache(maxsize=256)
+def source_hash_at(sha: str, files: tuple[str, ...]) -> str | None:
+    """`source_hash` of `files` as they were at commit `sha` (git), for a record older than the
+    recorded hash; None when git cannot tell (no git, an unknown commit, a file it lacked)."""
+    digest = hashlib.sha256()
+    try:
+        for name in files:
+            shown = subprocess.run(["git", "show", f"{sha}:{name}"], cwd=REPO_ROOT, capture_output=True, timeout=30)
+            if shown.returncode != 0:
+                return None
+            digest.update(name.encode() + b"\0" + shown.stdout + b"\0")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return digest.hexdigest()
+
+
+@functools.lru_cache(maxsize=256)
 def code_status(sha: str, paths: tuple[str, ...]) -> str:
     """How a result's code relates to this checkout, for the files in `paths`: "current" (they are
     the same at commit `sha` and HEAD), "older" (they differ), "uncommitted" (it ran on a tree with

@@ -105,11 +105,36 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
     assert "| DP [ours, cpu] |" in intervals_md and "| DP3 [ours, cpu] |" in intervals_md
     assert "1 x 2" in intervals_md  # one seed on two tasks
     text = (report / "per_task_metaworld.md").read_text()
+    older = set()
     for record, _ in finished_records(runs):
         files = source_files(module_of("policies", base_policy(record.identity.policy)))
         assert files and all(f.startswith("policies/") for f in files)
-        if code_status(record.code_sha, files) == "older":
-            assert f"older code {record.code_sha[:7]}" in text
+        if code_status(record.code_sha, files) == "older" and record.identity.suite == "metaworld":
+            older.add(record.code_sha[:7])
+    # Each group of older runs (one policy code) is one row, named by its first commit.
+    noted = {sha for sha in older if f"older code {sha}" in text}
+    assert noted or not older
+
+
+def test_runs_of_one_policy_code_share_a_row_whatever_commit_they_ran_at(tmp_path):
+    """Seeds run at different commits with the same policy files aggregate into one row; another
+    policy code is a row of its own."""
+    import json
+
+    from harness.report.write import aggregate, load_runs
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
+    for seed, (sha, source_hash) in enumerate([("1111111aaaa", "a" * 64), ("2222222bbbb", "a" * 64),
+                                                ("3333333cccc", "b" * 64)]):
+        target = tmp_path / "metaworld" / "button-press-topdown" / "dp" / "cpu" / f"seed_{seed}"
+        shutil.copytree(source / f"seed_{seed}", target)
+        record = json.loads((target / "run.json").read_text())
+        record.update(code_sha=sha, policy_source_hash=source_hash)
+        (target / "run.json").write_text(json.dumps(record))
+    runs = load_runs(tmp_path)
+    assert sorted(runs.note) == ["older code 1111111 +1", "older code 1111111 +1", "older code 3333333"]
+    rows = aggregate(runs).set_index("note")
+    assert rows.n_seeds.to_dict() == {"older code 1111111 +1": 2, "older code 3333333": 1}
 
 
 def test_code_status_reads_git():

@@ -15,6 +15,7 @@ root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench in
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,8 @@ TABLE_NAMES = ("summary", "per_task", "expert", *tables.COMPARISONS, "inference_
 PROTOCOL = ("Success rates in \\%; per training seed {k} of its evaluation success rates over training "
             "(Section 4.1.1's top-k protocol), {episodes} evaluation episodes of at most {cap} steps each, "
             "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; a row marked "
-            "(older code SHA) ran on a commit whose policy source files differ from the current ones; --- = no run.")
+            "(older code SHA) ran on a commit whose policy source files differ from the current ones "
+            "(SHA +n: at n more commits with the same policy files as SHA's); --- = no run.")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -56,25 +58,45 @@ CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha
               "unknown": "code {sha} unknown here"}
 
 
-def code_note(record) -> str:
-    """Beside a run trained by other code than this checkout's: `older code <sha>` when its policy's
-    source files (its modules and what they import from this repository) differ from today's,
-    `uncommitted code <sha>` when they differ and it ran on a dirty tree, `code <sha> unknown here`
-    when that cannot be told. A record holds the hash of those files; an older record without it is
-    compared through git (its commit against HEAD). Such a row stands apart from the runs of the
-    current code; the harness's own files are not compared."""
+@dataclass(frozen=True)
+class CodeOrigin:
+    """Which policy code a run trained with, against this checkout's."""
+
+    status: str  # "" (this checkout's policy code), or a key of CODE_NOTES
+    version: str  # what names that code: its policy-source hash (recorded, else read from git), else its commit
+    sha: str  # the commit it ran at, 7 digits
+
+
+def code_origin(record) -> CodeOrigin:
+    """Whether a run trained on this checkout's policy code: the same source files (its policy's
+    modules and what they import from this repository) or not. A record holds the hash of those
+    files; an older record without it is compared through git (its commit against HEAD). The
+    harness's own files are not compared."""
     from harness.policy_factory import policy_source_files
 
     files = policy_source_files(record.identity.policy)
+    sha = record.code_sha[:7]
     if not files and registry.module_of("policies", base_policy(record.identity.policy)):
-        return ""  # a policy from an outside package: its code is not this repository's to compare
-    if record.policy_source_hash is not None and files:
-        if record.policy_source_hash == provenance.source_hash(files):
-            return ""
+        return CodeOrigin("", "", sha)  # a policy from an outside package: not this repository's code to compare
+    version = record.policy_source_hash
+    if version is not None and files:
+        if version == provenance.source_hash(files):
+            return CodeOrigin("", version, sha)
         status = "uncommitted" if record.code_sha.endswith("-dirty") else "older"
     else:
         status = provenance.code_status(record.code_sha, files)
-    return "" if status == "current" else CODE_NOTES[status].format(sha=record.code_sha[:7])
+        if status == "current":
+            return CodeOrigin("", "", sha)
+        version = (provenance.source_hash_at(record.code_sha, files) if status == "older" else None)
+    return CodeOrigin(status, version or f"commit {record.code_sha}", sha)
+
+
+def code_note(record) -> str:
+    """Beside a run trained by other code than this checkout's: `older code <sha>` when its policy's
+    source files differ from today's, `uncommitted code <sha>` when they differ and it ran on a dirty
+    tree, `code <sha> unknown here` when that cannot be told."""
+    origin = code_origin(record)
+    return CODE_NOTES[origin.status].format(sha=origin.sha) if origin.status else ""
 
 
 def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
@@ -89,19 +111,29 @@ def run_note(record, code: str | None = None) -> str:
 
 
 def load_runs(runs_root: Path) -> pd.DataFrame:
+    """One row per finished run. Runs of one policy code (the same source hash) share one note, and so
+    one table row, whichever commits they ran at: the note names the first commit and counts the others."""
     rows = []
     for record, path in finished_records(runs_root):
-        identity, code = record.identity, code_note(record)
+        identity, origin = record.identity, code_origin(record)
         rows.append({"suite": identity.suite, "group": record.group, "task": identity.task,
                      "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
                      "success": 100 * record.success_top_k, "top_k": record.top_k,
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
                      "protocol_k": top_k_for_suite(record.suite_config.get("simulator", identity.suite)),
-                     "evaluations": record.evaluations, "note": run_note(record, code), "current_code": not code,
-                     "episodes": record.config.eval.episodes,
+                     "evaluations": record.evaluations, "provenance_note": provenance_note(record.policy_provenance),
+                     "code_status": origin.status, "code_version": origin.version, "code_sha": origin.sha,
+                     "current_code": not origin.status, "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or record.suite_config["max_episode_steps"],
                      "path": str(path)})
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        return frame
+    commits = frame.groupby(["policy", "code_status", "code_version"]).code_sha.transform(
+        lambda shas: sorted(set(shas))[0] + (f" +{len(set(shas)) - 1}" if len(set(shas)) > 1 else ""))
+    frame["note"] = [", ".join(n for n in (provenance, CODE_NOTES[status].format(sha=sha) if status else "") if n)
+                     for provenance, status, sha in zip(frame.provenance_note, frame.code_status, commits, strict=True)]
+    return frame
 
 
 def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
