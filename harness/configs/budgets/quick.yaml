@@ -1,8 +1,9 @@
 # The first command's budget (`harness run --suite smoke`): H3DP and DP trained and evaluated on one
-# easy task in minutes on a 2-core laptop (goal 12; measured 12.1 on 2026-12-16 at 0563fd7, H3DP 15%,
-# DP 30%, floor 0%; the same weights read 30-35% and 30-45% under other noise draws: results/README.md). It shows
-# the comparison a user came for at a glance; it is not the paper's protocol (`paper`) nor the
-# laptop study (`cpu`). Horizons and T are the paper's Meta-World values; model, data and epochs cut.
+# easy task in minutes on a 2-core laptop (goal: 12 minutes, both >= 30%; results/first_command/ has the
+# measured run). It shows the comparison a user came for at a glance; it is not the paper's protocol
+# (`paper`) nor the laptop study (`cpu`). Horizons and T are the paper's Meta-World values; model, data
+# and epochs cut. 36 epochs since H3DP's encoders run channels-last (its train step 3x faster): at 20
+# epochs H3DP read 15% and DP 30%; at 36, beside another training, 45% and 40% (30% and 25% at epoch 18).
 name: quick
 description: H3DP vs DP on one easy task in minutes on a laptop
 defaults:
@@ -11,7 +12,7 @@ defaults:
   image_size: [64, 64]
   horizons: {obs: 2, action: 2, pred: 4}
   train:
-    epochs: 20
+    epochs: 36
     batch_size: 64
     lr: 3.0e-4  # as the cpu budget: ~100x fewer steps than the paper's
     betas: [0.95, 0.999]
@@ -22,9 +23,9 @@ defaults:
     precision: fp32
     ema: true
     eval_untrained: true
-    # Two late evaluations, epochs 15 and 20 (the last): an evaluation of a policy that cannot act yet
+    # Two late evaluations, epochs 18 and 36 (the last): an evaluation of a policy that cannot act yet
     # runs every episode to the 200-step cap, the dearest thing this budget does.
-    eval_every_epochs: 15
+    eval_every_epochs: 18
     checkpoint_every_epochs: 5
   eval:
     episodes: 20
