@@ -34,7 +34,10 @@ def test_every_budget_evaluates_at_least_2k_times(budget, policy):
         config = resolve(budget, suite, policy)
         k = config.eval.top_k or top_k_for_suite(suite)
         assert k <= top_k_for_suite(suite), (budget, suite, policy)  # a budget may only lower the protocol's k
-        assert len(config.train.evaluation_epochs()) >= 2 * k, (budget, suite, policy)
+        evaluations = len(config.train.evaluation_epochs())
+        # Top-k selects among at least 2k evaluations, or a budget reports its one final evaluation
+        # (the first command's `quick`), with nothing to select.
+        assert evaluations >= 2 * k or evaluations == k == 1, (budget, suite, policy)
 
 
 def test_the_paper_budget_evaluates_15_times_as_section_4_1_1():
@@ -42,7 +45,7 @@ def test_the_paper_budget_evaluates_15_times_as_section_4_1_1():
 
 
 def test_a_run_with_k_or_fewer_evaluations_never_says_top_k():
-    assert top_k_phrase(5, 5) == "mean of 5 evaluations" and top_k_phrase(5, 1) == "mean of 1 evaluation"
+    assert top_k_phrase(5, 5) == "mean of 5 evaluations" and top_k_phrase(5, 1) == "1 evaluation"
     assert top_k_phrase(5, 15) == "top-5" and top_k_phrase(1, 3) == "best"
 
 

@@ -22,8 +22,10 @@ def top_k_for_suite(suite: str) -> int:
 
 def top_k_phrase(k: int, evaluations: int) -> str:
     """What `top_k_success` computed, in words: with k or fewer evaluations it is their mean, not a top-k."""
+    if evaluations == 1:
+        return "1 evaluation"
     if evaluations <= k:
-        return f"mean of {evaluations} evaluation{'s' if evaluations != 1 else ''}"
+        return f"mean of {evaluations} evaluations"
     return f"top-{k}" if k > 1 else "best"
 
 

@@ -219,7 +219,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         if evaluator is not None:
             evaluator.close()
     trained = sum(e.epoch > 0 for e in record.evaluations)
-    print(f"{task} {config.policy} seed {seed}: {top_k_phrase(record.top_k, trained)} success "
-          f"{100 * record.success_top_k:.1f}% "
-          f"(untrained {100 * (record.success_untrained or 0):.0f}%) -> {run_dir.path}")
+    print(f"{task} {config.policy} seed {seed}: success {100 * record.success_top_k:.1f}% "
+          f"({top_k_phrase(record.top_k, trained)}; untrained {100 * (record.success_untrained or 0):.0f}%) "
+          f"-> {run_dir.path}")
     return record

@@ -20,11 +20,12 @@ def ran_table(records: list[RunRecord]) -> str:
     for record in records:
         identity, trained = record.identity, sum(e.epoch > 0 for e in record.evaluations)
         untrained = record.success_untrained
+        phrase = top_k_phrase(record.top_k, trained)
         rows.append({
             "method": method_key(identity.policy, identity.budget, run_note(record)).label(),
             "task": identity.task, "seed": identity.seed,
-            "success (%)": f"{100 * record.success_top_k:.1f} ({top_k_phrase(record.top_k, trained)} "
-                           f"of {trained} evaluations)",
+            "success (%)": f"{100 * record.success_top_k:.1f} ({phrase}"
+                           + (")" if trained <= record.top_k else f" of {trained} evaluations)"),
             "untrained (%)": "—" if untrained is None else f"{100 * untrained:.0f}",
             # The session that finished it: a run resumed after an interruption counts its last part only.
             "time (min, last session)": "—" if record.timings is None else

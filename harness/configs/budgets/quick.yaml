@@ -3,7 +3,7 @@
 # measured run). It shows the comparison a user came for at a glance; it is not the paper's protocol
 # (`paper`) nor the laptop study (`cpu`). Horizons and T are the paper's Meta-World values; model, data
 # and epochs cut. 36 epochs since H3DP's encoders run channels-last (its train step 3x faster): at 20
-# epochs H3DP read 15% and DP 30%; at 36, beside another training, 45% and 40% (30% and 25% at epoch 18).
+# epochs H3DP read 15% and DP 30%; at 36, 45% and 40% (30% and 25% at epoch 18).
 name: quick
 description: H3DP vs DP on one easy task in minutes on a laptop
 defaults:
@@ -23,9 +23,10 @@ defaults:
     precision: fp32
     ema: true
     eval_untrained: true
-    # Two late evaluations, epochs 18 and 36 (the last): an evaluation of a policy that cannot act yet
-    # runs every episode to the 200-step cap, the dearest thing this budget does.
-    eval_every_epochs: 18
+    # One evaluation of the trained policy, at the end (epoch 36), beside the untrained one: an
+    # evaluation of a policy that cannot act yet runs every episode to the 200-step cap (~50 s here).
+    # A second one at epoch 18 cost 1.5 minutes of the 12 (13.0 min in all, measured alone).
+    eval_every_epochs: 36
     checkpoint_every_epochs: 5
   eval:
     episodes: 20
@@ -35,7 +36,7 @@ defaults:
     # Each worker steps its 10 episodes side by side, one batched inference for all of them
     # (bench/eval_lockstep.py; rendering, not inference, is most of a CPU evaluation step).
     batch: 10
-    # 2 evaluations are too few for the protocol's top-5 (it needs >= 10): the better of the two.
+    # One evaluation is too few for the protocol's top-5 (it needs >= 10): its success rate.
     top_k: 1
   diffusion:
     train_timesteps: 50
