@@ -31,7 +31,8 @@ def check_keys(cls: type, values: dict[str, Any], where: str) -> None:
     names = [f.name for f in fields]
     unknown = sorted(set(values) - set(names))
     if unknown:
-        raise HarnessError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; known: {', '.join(names)}")
+        known = f"known: {', '.join(names)}" if names else "it takes none"
+        raise HarnessError(f"{where}: unknown key(s) {', '.join(map(str, unknown))}; {known}")
     missing = sorted(f.name for f in fields if f.name not in values and f.default is dataclasses.MISSING
                      and f.default_factory is dataclasses.MISSING)
     if missing:

@@ -136,13 +136,16 @@ def test_the_encoders_channels_last_layout_changes_no_feature_and_no_gradient():
     policy, batch = make_policy()
     layers = policy.layer_images(batch["rgb"].flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0,
                                  batch["depth"].flatten(0, 1))
-    results = {}
+    results, first_inputs = {}, []
+    first = policy.encoder.net[0].register_forward_hook(lambda module, inputs, output: first_inputs.append(inputs[0]))
     for layout in (torch.channels_last, torch.contiguous_format):
         policy.encoder.memory_format = layout
         policy.encoder.zero_grad()
         features = policy.encoder(layers)
         (features * torch.linspace(-1, 1, features.numel()).view_as(features)).sum().backward()
         results[layout] = features.detach(), [p.grad.clone() for p in policy.encoder.parameters()]
+    first.remove()
+    assert [x.is_contiguous(memory_format=torch.channels_last) for x in first_inputs] == [True, False]
     (nhwc, nhwc_grads), (nchw, nchw_grads) = results.values()
     assert nhwc.is_contiguous() and nhwc.shape == nchw.shape
     torch.testing.assert_close(nhwc, nchw, rtol=1e-4, atol=1e-5)

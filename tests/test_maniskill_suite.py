@@ -72,7 +72,7 @@ def test_a_seed_fixes_the_layout_and_the_objects_sizes(suite):
         np.testing.assert_array_equal(first, again)
         np.testing.assert_array_equal(first_peg, again_peg)  # drawn when the scene is built
         assert not np.array_equal(first_peg, other_peg) and not np.array_equal(first, other)
-        # Each task names its cap (PegInsertionSide's 300 is the suite's); the dry run plans with it.
+        # Each task names its cap (PegInsertionSide's 300 is the suite's); report captions read it.
         assert env.max_episode_steps == suite.episode_cap("PegInsertionSide-align") == 300
     finally:
         env.close()

@@ -29,7 +29,7 @@ def test_table_1_average_is_the_mean_of_group_means_with_sample_std():
 
 @pytest.mark.parametrize("budget", BUDGET_NAMES)
 @pytest.mark.parametrize("policy", POLICIES)
-def test_every_budget_evaluates_at_least_2k_times(budget, policy):
+def test_every_budget_evaluates_at_least_2k_times_or_once_at_the_end(budget, policy):
     for suite in ["metaworld", *((load_budget(budget).get("suites") or {}).keys())]:
         config = resolve(budget, suite, policy)
         k = config.eval.top_k or top_k_for_suite(suite)
@@ -37,7 +37,7 @@ def test_every_budget_evaluates_at_least_2k_times(budget, policy):
         evaluations = len(config.train.evaluation_epochs())
         # Top-k selects among at least 2k evaluations, or a budget reports its one final evaluation
         # (the first command's `quick`), with nothing to select.
-        assert evaluations >= 2 * k or evaluations == k == 1, (budget, suite, policy)
+        assert evaluations >= 2 * k or (budget == "quick" and evaluations == k == 1), (budget, suite, policy)
 
 
 def test_the_paper_budget_evaluates_15_times_as_section_4_1_1():

@@ -84,13 +84,14 @@ def test_bad_budget_values_name_the_key_and_the_file(tmp_path, capsys, monkeypat
 
 
 @pytest.mark.parametrize("suite, edit, message", [
-    ("metaworld", lambda o: {"dense_reward": "original"}, "simulator_options: unknown key(s) dense_reward; known: "),
+    ("metaworld", lambda o: {"dense_reward": "original"},
+     "suite metaworld: simulator_options: unknown key(s) dense_reward; it takes none"),
     ("robosuite", lambda o: {**o, "control_frequency": 10}, "unknown key(s) control_frequency; known: robot,"),
     ("robosuite", lambda o: {k: v for k, v in o.items() if k != "robot"}, "simulator_options: missing key(s) robot"),
     ("robosuite", lambda o: {**o, "control_freq": "fast"}, "control_freq should be int, got str 'fast'"),
     ("adroit", lambda o: {"dense_rewards": "installed"}, "unknown key(s) dense_rewards; known: dense_reward"),
     ("maniskill", lambda o: {**o, "tasks": {**o["tasks"], "PickCube": {**o["tasks"]["PickCube"], "max_steps": 50}}},
-     "maniskill task PickCube: unknown key(s) max_steps; known: env_id, max_episode_steps"),
+     "suite maniskill: simulator_options.tasks.PickCube: unknown key(s) max_steps; known: env_id, max_episode_steps"),
 ])
 def test_a_misspelled_simulator_option_is_one_error_not_a_silent_default(suite, edit, message):
     from harness import registry

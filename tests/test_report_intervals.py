@@ -111,9 +111,15 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
         assert files and all(f.startswith("policies/") for f in files)
         if code_status(record.code_sha, files) == "older" and record.identity.suite == "metaworld":
             older.add(record.code_sha[:7])
-    # Each group of older runs (one policy code) is one row, named by its first commit.
-    noted = {sha for sha in older if f"older code {sha}" in text}
-    assert noted or not older
+    # Each group of older runs (one policy code and budget) is one row, named by the commit of its
+    # earliest run; every older metaworld run's group is among the rows.
+    from harness.report.write import load_runs
+
+    frame = load_runs(runs)
+    for _, group in frame[(frame.code_status == "older") & (frame.suite == "metaworld")].groupby(
+            ["policy", "budget", "code_version"]):
+        assert f"(older code {group.sort_values('started').code_sha.iloc[0]}" in text
+        assert older >= set(group.code_sha) - set(frame[frame.suite != "metaworld"].code_sha)
 
 
 def test_runs_of_one_policy_code_share_a_row_whatever_commit_they_ran_at(tmp_path):
@@ -124,17 +130,19 @@ def test_runs_of_one_policy_code_share_a_row_whatever_commit_they_ran_at(tmp_pat
     from harness.report.write import aggregate, load_runs
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
-    for seed, (sha, source_hash) in enumerate([("1111111aaaa", "a" * 64), ("2222222bbbb", "a" * 64),
-                                                ("3333333cccc", "b" * 64)]):
+    runs_at = [("2222222bbbb", "a" * 64, "2026-12-01T10:00:00+00:00"),  # the first commit, by start time
+               ("1111111aaaa", "a" * 64, "2026-12-02T10:00:00+00:00"),
+               ("3333333cccc", "b" * 64, "2026-12-03T10:00:00+00:00")]
+    for seed, (sha, source_hash, started) in enumerate(runs_at):
         target = tmp_path / "metaworld" / "button-press-topdown" / "dp" / "cpu" / f"seed_{seed}"
         shutil.copytree(source / f"seed_{seed}", target)
         record = json.loads((target / "run.json").read_text())
-        record.update(code_sha=sha, policy_source_hash=source_hash)
+        record.update(code_sha=sha, policy_source_hash=source_hash, started=started)
         (target / "run.json").write_text(json.dumps(record))
     runs = load_runs(tmp_path)
-    assert sorted(runs.note) == ["older code 1111111 +1", "older code 1111111 +1", "older code 3333333"]
+    assert sorted(runs.note) == ["older code 2222222 +1", "older code 2222222 +1", "older code 3333333"]
     rows = aggregate(runs).set_index("note")
-    assert rows.n_seeds.to_dict() == {"older code 1111111 +1": 2, "older code 3333333": 1}
+    assert rows.n_seeds.to_dict() == {"older code 2222222 +1": 2, "older code 3333333": 1}
 
 
 def test_code_status_reads_git():

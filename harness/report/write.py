@@ -37,7 +37,8 @@ PROTOCOL = ("Success rates in \\%; per training seed {k} of its evaluation succe
             "(Section 4.1.1's top-k protocol), {episodes} evaluation episodes of at most {cap} steps each, "
             "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; a row marked "
             "(older code SHA) ran on a commit whose policy source files differ from the current ones "
-            "(SHA +n: at n more commits with the same policy files as SHA's); --- = no run.")
+            "(SHA +n: its runs, in any suite, ran at SHA and n later commits with the same policy files); "
+            "--- = no run.")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -110,9 +111,23 @@ def run_note(record, code: str | None = None) -> str:
     return ", ".join(n for n in (provenance_note(record.policy_provenance), code) if n)
 
 
+def _task_episode_cap(record) -> int:
+    """The protocol's episode cap of a run's task, from its suite config (ManiSkill's tasks name
+    their own); the suite-level cap when the suite cannot be built here."""
+    from harness.suites.base import SuiteConfig
+
+    try:
+        suite = registry.get("suites", record.identity.suite)(
+            SuiteConfig.from_mapping(dict(record.suite_config), f"run {record.identity}"))
+        return suite.episode_cap(record.identity.task)
+    except HarnessError:
+        return record.suite_config["max_episode_steps"]
+
+
 def load_runs(runs_root: Path) -> pd.DataFrame:
     """One row per finished run. Runs of one policy code (the same source hash) share one note, and so
-    one table row, whichever commits they ran at: the note names the first commit and counts the others."""
+    one table row, whichever commits they ran at: the note names the first commit they ran at (by
+    start time) and counts the others, over the runs of that policy and budget in every suite."""
     rows = []
     for record, path in finished_records(runs_root):
         identity, origin = record.identity, code_origin(record)
@@ -123,14 +138,20 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "protocol_k": top_k_for_suite(record.suite_config.get("simulator", identity.suite)),
                      "evaluations": record.evaluations, "provenance_note": provenance_note(record.policy_provenance),
                      "code_status": origin.status, "code_version": origin.version, "code_sha": origin.sha,
-                     "current_code": not origin.status, "episodes": record.config.eval.episodes,
-                     "episode_cap": record.config.eval.max_episode_steps or record.suite_config["max_episode_steps"],
+                     "current_code": not origin.status, "started": record.started,
+                     "episodes": record.config.eval.episodes,
+                     "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
                      "path": str(path)})
     frame = pd.DataFrame(rows)
     if frame.empty:
         return frame
-    commits = frame.groupby(["policy", "code_status", "code_version"]).code_sha.transform(
-        lambda shas: sorted(set(shas))[0] + (f" +{len(set(shas)) - 1}" if len(set(shas)) > 1 else ""))
+    def commits(group: pd.DataFrame) -> str:
+        shas = list(dict.fromkeys(group.sort_values("started", kind="stable").code_sha))
+        return shas[0] + (f" +{len(shas) - 1}" if len(shas) > 1 else "")
+
+    keys = ["policy", "budget", "code_status", "code_version"]
+    commits = frame.groupby(keys, sort=False)[["started", "code_sha"]].apply(commits).rename("commits")
+    commits = frame.join(commits, on=keys).commits
     frame["note"] = [", ".join(n for n in (provenance, CODE_NOTES[status].format(sha=sha) if status else "") if n)
                      for provenance, status, sha in zip(frame.provenance_note, frame.code_status, commits, strict=True)]
     return frame
@@ -312,7 +333,9 @@ def _top_k_phrase(runs: pd.DataFrame) -> str:
     if runs.empty:
         return "mean of the 5 highest"
     def phrase(k: int, n: int, protocol_k: int) -> str:
-        if n <= k:
+        if n == 1:
+            text = "the one"
+        elif n <= k:
             text = f"the mean of all {n} (k={k} needs more)"
         else:
             text = f"the mean of the {k} highest" if k > 1 else "the highest"

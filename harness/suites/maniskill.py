@@ -56,8 +56,8 @@ class ManiSkillTask:
     unavailable: str | None = None  # why the task cannot exist here at all
 
     @classmethod
-    def from_options(cls, task: str, raw: dict[str, Any]) -> ManiSkillTask:
-        spec = from_mapping(cls, raw, f"maniskill task {task}")
+    def from_options(cls, task: str, raw: dict[str, Any], suite: str = "maniskill") -> ManiSkillTask:
+        spec = from_mapping(cls, raw, f"suite {suite}: simulator_options.tasks.{task}")
         if spec.unavailable is None and (spec.env_id is None or spec.max_episode_steps < 1):
             raise HarnessError(f"maniskill task {task}: needs env_id and max_episode_steps >= 1, or `unavailable`")
         if spec.success not in SUCCESS_LEVELS:
@@ -84,7 +84,7 @@ class ManiSkillOptions:
 
 def task_specs(config: SuiteConfig) -> dict[str, ManiSkillTask]:
     tasks = read_simulator_options(config, ManiSkillOptions).tasks
-    return {task: ManiSkillTask.from_options(task, raw or {}) for task, raw in tasks.items()}
+    return {task: ManiSkillTask.from_options(task, raw or {}, config.name) for task, raw in tasks.items()}
 
 
 def _numpy(tree):

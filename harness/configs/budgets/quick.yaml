@@ -25,7 +25,7 @@ defaults:
     eval_untrained: true
     # One evaluation of the trained policy, at the end (epoch 36), beside the untrained one: an
     # evaluation of a policy that cannot act yet runs every episode to the 200-step cap (~50 s here).
-    # A second one at epoch 18 cost 1.5 minutes of the 12 (13.0 min in all, measured alone).
+    # With a second one at epoch 18 the command took 13.0 min alone, 12.2 without (results/README.md).
     eval_every_epochs: 36
     checkpoint_every_epochs: 5
   eval:
