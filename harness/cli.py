@@ -447,8 +447,11 @@ def cmd_report(args: argparse.Namespace) -> int:
     from harness.report.write import write_report
 
     names = None if args.all or not args.table else [n for spec in args.table for n in spec.split(",") if n]
+    if args.older_code and not args.ci:
+        raise HarnessError("--older-code widens --ci's intervals and figure: give --ci too")
     ensure_output_dir(Path(args.out), "--out")
-    write_report(Path(args.runs), Path(args.out), names, compare_paper=args.compare_paper, ci=args.ci)
+    write_report(Path(args.runs), Path(args.out), names, compare_paper=args.compare_paper, ci=args.ci,
+                 older_code=args.older_code)
     return 0
 
 
@@ -630,6 +633,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ci", action="store_true",
                    help="95%% intervals on our rows (rliable's stratified bootstrap), an intervals_<suite> table "
                         "(mean, IQM) and a probability-of-improvement figure; needs the `stats` extra")
+    p.add_argument("--older-code", action="store_true",
+                   help="with --ci: rows of older policy code enter the intervals and the figure too, under "
+                        "their own labels (by default only the current code's do)")
     p.set_defaults(func=cmd_report)
     return parser
 

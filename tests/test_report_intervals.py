@@ -122,6 +122,31 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
         assert older >= set(group.code_sha) - set(frame[frame.suite != "metaworld"].code_sha)
 
 
+def test_older_code_rows_enter_the_intervals_only_when_asked(tmp_path, capsys):
+    import json
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown"
+    runs = tmp_path / "runs" / "metaworld" / "button-press-topdown"
+    for policy in ("dp", "dp3"):
+        for seed in (0, 1):
+            shutil.copytree(source / policy / "cpu" / f"seed_{seed}", runs / policy / "cpu" / f"seed_{seed}")
+    for seed in (0, 1):  # DP3's code, as if it had changed since
+        path = runs / "dp3" / "cpu" / f"seed_{seed}" / "run.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), "policy_source_hash": "0" * 64}))
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "a"), "--ci",
+                 "--table", "per_task"]) == 0
+    assert "DP3" not in (tmp_path / "a" / "intervals_metaworld.md").read_text()
+    assert not (tmp_path / "a" / "probability_of_improvement_metaworld.png").exists()  # DP alone
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "b"), "--ci", "--older-code",
+                 "--table", "per_task"]) == 0
+    assert "| DP3 (older code " in (tmp_path / "b" / "intervals_metaworld.md").read_text()
+    assert (tmp_path / "b" / "probability_of_improvement_metaworld.png").exists()
+    capsys.readouterr()
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "c"), "--older-code"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --older-code widens --ci's intervals and figure: give --ci too"
+    assert not (tmp_path / "c").exists()
+
+
 def test_runs_of_one_policy_code_share_a_row_whatever_commit_they_ran_at(tmp_path):
     """Seeds run at different commits with the same policy files aggregate into one row; another
     policy code is a row of its own."""

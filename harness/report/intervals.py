@@ -115,7 +115,7 @@ def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path
         point, interval = _estimate((matrices[x], matrices[y]), metrics.probability_of_improvement,
                                     IMPROVEMENT_REPS)
         estimates[(x, y)] = (float(point), interval.ravel())
-    fig, ax = plt.subplots(figsize=(7.5, 0.6 * len(pairs) + 1.4))
+    fig, ax = plt.subplots(figsize=(10, 0.6 * len(pairs) + 1.4))
     for i, (p, (low, high)) in enumerate(estimates.values()):
         ax.errorbar(p, i, xerr=[[p - low], [high - p]], fmt="o", capsize=4, color=plt.cm.tab10(i % 10))
         ax.text(1.02, i, f"{p:.2f} [{low:.2f}, {high:.2f}]", va="center", fontsize=8,
@@ -128,6 +128,7 @@ def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path
     ax.set_title(f"{suite}: probability of improvement over seeds and tasks (rliable)", fontsize=10)
     fig.tight_layout()
     path = out / f"probability_of_improvement_{suite}.png"
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
+    # "tight": long method labels and the values right of the axes stay inside the image.
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight"))
     plt.close(fig)
     return path

@@ -410,10 +410,11 @@ def _latex_text(text: str) -> str:
 
 
 def write_report(runs_root: Path, out: Path, table_names: list[str] | None = None,
-                 compare_paper: bool = False, ci: bool = False) -> pd.DataFrame:
+                 compare_paper: bool = False, ci: bool = False, older_code: bool = False) -> pd.DataFrame:
     """Every table asked for; `ci` adds, per suite, an `intervals_<suite>` table (rliable's mean and
     IQM of our methods with 95% intervals) and the probability-of-improvement figure
-    (harness.report.intervals)."""
+    (harness.report.intervals); `older_code` lets rows of older code into those too, under their
+    own labels (by default they are left out, so they never narrow the tasks the current code shares)."""
     names = list(table_names or TABLE_NAMES)
     unknown = sorted(set(names) - set(TABLE_NAMES))
     if unknown:
@@ -451,7 +452,7 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
             written.append(learning_curves(runs, suite, out))
     if ci:
         for suite in suites:
-            written += _write_intervals(writer, runs, suite, out, protocol)
+            written += _write_intervals(writer, runs, suite, out, protocol, older_code)
     if "expert" in names:
         csvs = _expert_csvs(runs_root)
         if csvs:
@@ -485,12 +486,14 @@ def _method_of(key: tuple[str, str, str]) -> RowKey:
     return method_key(*key)
 
 
-def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path, protocol: str) -> list[Path]:
+def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path, protocol: str,
+                     older_code: bool) -> list[Path]:
     """`--ci`: the suite's aggregate table with intervals (methods, not ablation variants, over the
     tasks they all ran) and its probability-of-improvement figure."""
     from harness.budgets import variants
 
-    methods = current_code_rows(runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))])
+    methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
+    methods = methods if older_code else current_code_rows(methods)
     matrices, tasks = intervals.score_matrices(methods, _method_of)
     if not matrices:
         print(f"{suite}: no task that all our methods ran (of the current code); intervals table skipped")
