@@ -318,7 +318,7 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     fig.suptitle(f"{suite}: evaluation success during training (mean ± std over seeds)", fontsize=10)
     fig.tight_layout(rect=(0, 0.06 + 0.04 * ((len(methods) - 1) // 4), 1, 1))
     path = out / f"learning_curves_{suite}.png"
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120))
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))  # the legend below stays inside
     plt.close(fig)
     return path
 
