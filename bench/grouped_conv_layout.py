@@ -12,12 +12,14 @@ one after the other in this one run, and asserts nothing.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import torch
 from policy_latency import SUITE, synthetic_batch  # bench/ is this script's sys.path[0]
 from timing import median_seconds, train_step_fn
 
+from harness import provenance
 from harness.budgets import resolve
 from harness.policy_factory import build_policy, policy_context
 
@@ -60,7 +62,9 @@ def main() -> None:
     parser.add_argument("--budgets", default="quick,cpu")
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    # The gap depends on the CPU: oneDNN picks its kernels by instruction set (measured on an AVX2 AMD EPYC).
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, {provenance.cpu()}, "
+          f"AVX-512: {'avx512f' in Path('/proc/cpuinfo').read_text()}")
     print(f"{'budget':7s} {'what':28s} {'NHWC (s)':>9s} {'NCHW (s)':>9s} {'NCHW / NHWC':>12s}")
     for budget in args.budgets.split(","):
         conv = {name: first_conv_backward(budget, layout, args.repeats) for name, layout in LAYOUTS.items()}
