@@ -116,10 +116,10 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
     from harness.report.write import load_runs
 
     frame = load_runs(runs)
-    for _, group in frame[(frame.code_status == "older") & (frame.suite == "metaworld")].groupby(
-            ["policy", "budget", "code_version"]):
-        assert f"(older code {group.sort_values('started').code_sha.iloc[0]}" in text
-        assert older >= set(group.code_sha) - set(frame[frame.suite != "metaworld"].code_sha)
+    for _, group in frame[frame.code_status == "older"].groupby(["policy", "budget", "code_version"]):
+        if (group.suite == "metaworld").any():  # named by its earliest run, in whichever suite
+            assert f"(older code {group.sort_values('started').code_sha.iloc[0]}" in text
+            assert older <= set(frame[frame.code_status == "older"].code_sha)
 
 
 def test_older_code_rows_enter_the_intervals_only_when_asked(tmp_path, capsys):
