@@ -24,8 +24,8 @@ from harness.data.collect import outcome_attrs, store_attrs
 from harness.data.demo_store import DemoWriter, check_output_dir
 from harness.data.robomimic_import import ImportResult
 from harness.errors import HarnessError
-from harness.suites.base import Suite, read_simulator_options
-from harness.suites.maniskill import ManiSkillOptions, task_specs
+from harness.suites.base import Suite
+from harness.suites.maniskill import task_specs
 
 
 def read_metadata(path: Path) -> dict:
@@ -77,7 +77,7 @@ def import_maniskill(suite: Suite, path: Path, out: Path, *, task: str | None = 
     env_id = meta["env_info"]["env_id"]
     task = task_for(suite, env_id, task, path)
     control = meta["env_info"].get("env_kwargs", {}).get("control_mode")
-    ours = read_simulator_options(suite.config, ManiSkillOptions).control_mode
+    ours = suite.options.control_mode
     if control != ours:
         raise HarnessError(f"{path}: recorded with control mode {control!r}; suite {suite.name} acts in {ours!r} "
                            "(convert it with ManiSkill's replay_trajectory -c, or set simulator_options.control_mode)")

@@ -105,10 +105,14 @@ def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
     return frame[frame.current_code] if frame.current_code.any() else frame
 
 
-def run_note(record, code: str | None = None) -> str:
-    """The note of a run's row: its provenance note and its code note (`code`, when known already)."""
-    code = code_note(record) if code is None else code
-    return ", ".join(n for n in (provenance_note(record.policy_provenance), code) if n)
+def join_notes(*notes: str) -> str:
+    """A row's note from its parts (provenance, code), the empty ones left out."""
+    return ", ".join(n for n in notes if n)
+
+
+def run_note(record) -> str:
+    """The note of one run on its own (the console's table): its provenance note and its code note."""
+    return join_notes(provenance_note(record.policy_provenance), code_note(record))
 
 
 def _task_episode_cap(record) -> int:
@@ -145,14 +149,15 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     frame = pd.DataFrame(rows)
     if frame.empty:
         return frame
-    def commits(group: pd.DataFrame) -> str:
+
+    def first_commit_and_count(group: pd.DataFrame) -> str:
         shas = list(dict.fromkeys(group.sort_values("started", kind="stable").code_sha))
         return shas[0] + (f" +{len(shas) - 1}" if len(shas) > 1 else "")
 
     keys = ["policy", "budget", "code_status", "code_version"]
-    commits = frame.groupby(keys, sort=False)[["started", "code_sha"]].apply(commits).rename("commits")
-    commits = frame.join(commits, on=keys).commits
-    frame["note"] = [", ".join(n for n in (provenance, CODE_NOTES[status].format(sha=sha) if status else "") if n)
+    named = frame.groupby(keys, sort=False)[["started", "code_sha"]].apply(first_commit_and_count).rename("commits")
+    commits = frame.join(named, on=keys).commits
+    frame["note"] = [join_notes(provenance, CODE_NOTES[status].format(sha=sha) if status else "")
                      for provenance, status, sha in zip(frame.provenance_note, frame.code_status, commits, strict=True)]
     return frame
 

@@ -209,7 +209,7 @@ class Suite(abc.ABC):
 
     def __init__(self, config: SuiteConfig | None = None):
         self.config = config or SuiteConfig.packaged(self.config_name)
-        read_simulator_options(self.config, self.options_type)  # checked up front, before any env is made
+        self.options = read_simulator_options(self.config, self.options_type)  # checked before any env is made
 
     @property
     def name(self) -> str:

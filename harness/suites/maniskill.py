@@ -57,11 +57,12 @@ class ManiSkillTask:
 
     @classmethod
     def from_options(cls, task: str, raw: dict[str, Any], suite: str = "maniskill") -> ManiSkillTask:
-        spec = from_mapping(cls, raw, f"suite {suite}: simulator_options.tasks.{task}")
+        where = f"suite {suite}: simulator_options.tasks.{task}"
+        spec = from_mapping(cls, raw, where)
         if spec.unavailable is None and (spec.env_id is None or spec.max_episode_steps < 1):
-            raise HarnessError(f"maniskill task {task}: needs env_id and max_episode_steps >= 1, or `unavailable`")
+            raise HarnessError(f"{where}: needs env_id and max_episode_steps >= 1, or `unavailable`")
         if spec.success not in SUCCESS_LEVELS:
-            raise HarnessError(f"maniskill task {task}: success must be one of {', '.join(SUCCESS_LEVELS)}")
+            raise HarnessError(f"{where}: success must be one of {', '.join(SUCCESS_LEVELS)}")
         return spec
 
     def missing(self) -> str | None:
