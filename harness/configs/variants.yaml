@@ -5,6 +5,9 @@
 h3dp-no-layering:      {policy: h3dp, label: "H3DP w/o depth layering", options: {layering: none}}
 h3dp-no-multiscale:    {policy: h3dp, label: "H3DP w/o multi-scale", options: {multiscale: false}}
 h3dp-no-hierarchical:  {policy: h3dp, label: "H3DP w/o hierarchical action", options: {hierarchical_action: false}}
+# Eq. 5 conditions every timestep's loss on the final stage's feature f̂_K; this variant conditions each on
+# its own stage's f̂_k instead (docs/design-choices.md, "Training condition"). Not a paper table.
+h3dp-stage-condition:  {policy: h3dp, label: "H3DP (train condition: stage)", options: {train_condition: stage}}
 h3dp-layering-only:    {policy: h3dp, label: "H3DP depth layering only", options: {multiscale: false, hierarchical_action: false}}
 h3dp-gmm:              {policy: h3dp, label: "H3DP (GMM layering)", options: {layering: gmm}}
 h3dp-n1:               {policy: h3dp, label: "H3DP (N=1)", options: {n_layers: 1}}
