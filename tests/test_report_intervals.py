@@ -170,6 +170,30 @@ def test_runs_of_one_policy_code_share_a_row_whatever_commit_they_ran_at(tmp_pat
     assert rows.n_seeds.to_dict() == {"older code 2222222 +1": 2, "older code 3333333": 1}
 
 
+def test_a_seed_copied_twice_under_one_runs_root_counts_once(tmp_path, capsys):
+    """Two records of one seed (a copy in another folder) make one sample of the row's mean: the later run."""
+    import json
+
+    from harness.report.write import aggregate, load_runs
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
+    for seed in (0, 1):
+        shutil.copytree(source / f"seed_{seed}", tmp_path / "a" / "metaworld" / "bpt" / f"seed_{seed}")
+    copy = tmp_path / "b" / "seed_1_again"
+    shutil.copytree(source / "seed_1", copy)
+    record = json.loads((copy / "run.json").read_text())
+    record.update(started="2999-01-01T00:00:00+00:00", success_top_k=0.0)  # the later run of seed 1
+    (copy / "run.json").write_text(json.dumps(record))
+    runs = load_runs(tmp_path)
+    assert sorted(runs.seed) == [0, 1] and str(copy) in set(runs.path)
+    left_out = tmp_path / "a" / "metaworld" / "bpt" / "seed_1"
+    assert capsys.readouterr().out.strip() == (
+        f"warning: {left_out} repeats seed 1 of dp on metaworld/button-press-topdown (cpu); "
+        f"the report uses the later run, {copy}")
+    seed_0 = 100 * json.loads((source / "seed_0" / "run.json").read_text())["success_top_k"]
+    assert aggregate(runs).success_mean.tolist() == [seed_0 / 2]
+
+
 def test_code_status_reads_git():
     from harness.provenance import code_sha, code_status, source_files
 

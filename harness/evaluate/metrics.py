@@ -20,13 +20,18 @@ def top_k_for_suite(suite: str) -> int:
     return TOP_K.get(suite, 1)
 
 
-def top_k_phrase(k: int, evaluations: int) -> str:
-    """What `top_k_success` computed, in words: with k or fewer evaluations it is their mean, not a top-k."""
+def top_k_kind(k: int, evaluations: int) -> str:
+    """What `top_k_success` computes from this many evaluations: "one" (the single evaluation),
+    "all" (k or fewer: the mean of them all, not a top-k) or "top" (the mean of the k highest)."""
     if evaluations == 1:
-        return "1 evaluation"
-    if evaluations <= k:
-        return f"mean of {evaluations} evaluations"
-    return f"top-{k}" if k > 1 else "best"
+        return "one"
+    return "all" if evaluations <= k else "top"
+
+
+def top_k_phrase(k: int, evaluations: int) -> str:
+    """`top_k_kind` in the console's words."""
+    return {"one": "1 evaluation", "all": f"mean of {evaluations} evaluations",
+            "top": f"top-{k}" if k > 1 else "best"}[top_k_kind(k, evaluations)]
 
 
 def top_k_success(evaluations: Sequence[float], k: int) -> float:

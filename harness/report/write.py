@@ -25,7 +25,7 @@ from harness import provenance, registry
 from harness.atomic import write_atomic, write_text_atomic
 from harness.budgets import base_policy
 from harness.errors import HarnessError
-from harness.evaluate.metrics import across_seeds, paper_average, top_k_for_suite
+from harness.evaluate.metrics import across_seeds, paper_average, top_k_for_suite, top_k_kind
 from harness.provenance import REPO_ROOT
 from harness.report import intervals, paper, tables
 from harness.report.markdown import to_markdown
@@ -149,6 +149,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     frame = pd.DataFrame(rows)
     if frame.empty:
         return frame
+    frame = _latest_of_repeated_seeds(frame)
 
     def first_commit_and_count(group: pd.DataFrame) -> str:
         shas = list(dict.fromkeys(group.sort_values("started", kind="stable").code_sha))
@@ -160,6 +161,20 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     frame["note"] = [join_notes(provenance, CODE_NOTES[status].format(sha=sha) if status else "")
                      for provenance, status, sha in zip(frame.provenance_note, frame.code_status, commits, strict=True)]
     return frame
+
+
+def _latest_of_repeated_seeds(frame: pd.DataFrame) -> pd.DataFrame:
+    """One run per seed of a row: a seed run twice by the same policy code (two copies of a record, a
+    rerun in another folder) would otherwise count twice in its mean. The later run is kept, and each
+    one left out is named."""
+    identity = ["suite", "task", "policy", "budget", "seed", "code_status", "code_version"]
+    ordered = frame.sort_values("started", kind="stable")
+    repeated = ordered.duplicated(identity, keep="last")
+    kept = ordered[~repeated].set_index(identity).path
+    for _, row in ordered[repeated].iterrows():
+        print(f"warning: {row.path} repeats seed {row.seed} of {row.policy} on {row.suite}/{row.task} "
+              f"({row.budget}); the report uses the later run, {kept[tuple(row[identity])]}")
+    return frame[~frame.index.isin(ordered[repeated].index)]
 
 
 def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
@@ -338,12 +353,8 @@ def _top_k_phrase(runs: pd.DataFrame) -> str:
     if runs.empty:
         return "mean of the 5 highest"
     def phrase(k: int, n: int, protocol_k: int) -> str:
-        if n == 1:
-            text = "the one"
-        elif n <= k:
-            text = f"the mean of all {n} (k={k} needs more)"
-        else:
-            text = f"the mean of the {k} highest" if k > 1 else "the highest"
+        text = {"one": "the one", "all": f"the mean of all {n} (k={k} needs more)",
+                "top": f"the mean of the {k} highest" if k > 1 else "the highest"}[top_k_kind(k, n)]
         return text + (f" (k={k}: the budget's, below the protocol's {protocol_k})" if k < protocol_k else "")
 
     counts = runs.evaluations.map(lambda evals: sum(e.epoch > 0 for e in evals))
