@@ -4,13 +4,20 @@ observation with its dense reward, then used by `harness collect` like any other
 An expert lives in ``<root>/<suite>/<task>/``: ``expert.zip`` (the best evaluated agent),
 ``expert_normalize.pkl`` (the observation statistics it acts through, when trained with ``normalize``),
 ``expert.json`` (algorithm, hyper-parameters, steps, seeds, simulator options, the measured success
-curve, provenance), ``learning_curve.png``, and, while training, ``checkpoint.zip`` +
-``checkpoint_normalize.pkl`` + ``checkpoint.json`` (and SAC/TQC's replay buffer) to resume from.
-The root is ``$HARNESS_EXPERTS`` or the repository's ``experts/trained``.
+curve, provenance; rewritten with each new best agent, ``finished`` once training ends),
+``learning_curve.png``, and ``checkpoint.zip`` + ``checkpoint_normalize.pkl`` + ``checkpoint.json`` (and
+SAC/TQC's replay buffer) to resume from, or to train on past the first step target. The root is
+``$HARNESS_EXPERTS`` or the repository's ``experts/trained``. A folder is trained by one process at a
+time (a lock); a finished expert is replaced only with ``--restart``.
 
-Seeds: training episodes draw layouts from their own range (``RL_SEED_BASE``), disjoint from the
-demonstration and evaluation ranges; the periodic success measurement uses the demonstration seeds
-of --seed 0, the layouts the expert will demonstrate on, which it never trained on.
+Seeds: each training env draws its layouts from a block of its own (``seeding.rl_training_episode_seed``),
+and a resumed training goes on where each env stopped; the success that selects the expert is measured
+on a range of its own (``seeding.rl_selection_episode_seed``). Neither meets the demonstration or the
+evaluation layouts, so `harness expert-success` measures the selected expert on layouts that took no
+part in choosing it.
+
+Measurements come at the start of a rollout, after the previous one's update, so the agent measured
+(and kept, and checkpointed) is the one trained on every step so far.
 """
 
 from __future__ import annotations
@@ -26,11 +33,14 @@ from typing import Any
 import numpy as np
 
 from harness import provenance, seeding
-from harness.atomic import write_json_atomic
+from harness.atomic import temp_prefix
 from harness.errors import HarnessError
+from harness.locks import Lock
 from harness.suites.rollout import run_episode
 
-RL_SEED_BASE = 2_000_000_000  # training layouts of RL experts lie in [2e9, 3e9)
+RL_PACKAGES = ("stable-baselines3", "sb3-contrib", "gymnasium")
+# What a checkpoint's layouts were drawn by: a checkpoint of another scheme is refused by name.
+LAYOUT_SCHEME = "rl_training_episode_seed, resumed where each env stopped; selection on rl_selection_episode_seed"
 ALGORITHMS = {"ppo": ("stable_baselines3", "PPO"), "sac": ("stable_baselines3", "SAC"), "tqc": ("sb3_contrib", "TQC")}
 ON_POLICY = {"ppo"}
 # Defaults per algorithm (stable-baselines3's, with the wider networks manipulation tasks need).
@@ -75,6 +85,10 @@ class RLTrainingConfig:
     hyperparameters: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
+        if not 0 <= self.seed <= seeding.MAX_RL_SEED:
+            raise HarnessError(f"--seed must be in [0, {seeding.MAX_RL_SEED}] for an RL expert, got {self.seed}")
+        if not 1 <= self.n_envs <= seeding.MAX_RL_ENVS:
+            raise HarnessError(f"--envs must be in [1, {seeding.MAX_RL_ENVS}], got {self.n_envs}")
         if self.algo not in HYPERPARAMETERS:
             raise HarnessError(f"unknown algorithm {self.algo!r}; known: {', '.join(HYPERPARAMETERS)}")
         unknown = sorted(set(self.hyperparameters) - set(HYPERPARAMETERS[self.algo]))
@@ -94,7 +108,8 @@ class RLTrainingConfig:
         suite's simulator options (e.g. Adroit's dense reward)."""
         values = dataclasses.asdict(self)
         values.pop("steps")
-        return {**values, "hyperparameters": self.resolved_hyperparameters(), "simulator_options": simulator_options}
+        return {**values, "hyperparameters": self.resolved_hyperparameters(), "simulator_options": simulator_options,
+                "layouts": LAYOUT_SCHEME}
 
     def command_line(self) -> str:
         overrides = "".join(f" --hp {key}={json.dumps(value)}" for key, value in sorted(self.hyperparameters.items()))
@@ -103,9 +118,27 @@ class RLTrainingConfig:
                 f"--eval-episodes {self.eval_episodes}{overrides}")
 
 
+# The values stable-baselines3 accepts: it asserts, or fails mid-training, on others (PPO needs two
+# samples in a minibatch to normalise advantages).
+VALID_RANGES: dict[str, tuple[str, Any]] = {
+    "learning_rate": ("above 0", lambda v: v > 0), "gamma": ("in (0, 1]", lambda v: 0 < v <= 1),
+    "gae_lambda": ("in [0, 1]", lambda v: 0 <= v <= 1), "tau": ("in (0, 1]", lambda v: 0 < v <= 1),
+    "ent_coef": ("at least 0", lambda v: v >= 0), "n_steps": ("at least 2", lambda v: v >= 2),
+    "batch_size": ("at least 2", lambda v: v >= 2), "n_epochs": ("at least 1", lambda v: v >= 1),
+    "buffer_size": ("at least 1", lambda v: v >= 1), "learning_starts": ("at least 0", lambda v: v >= 0),
+}
+
+
 def _coerce(key: str, value: Any, default: Any) -> Any:
-    """An override as the type of its default, or one HarnessError: YAML reads `1e-4` as a string, and
-    stable-baselines3 would fail deep inside on it."""
+    """An override as the type of its default, in its valid range, or one HarnessError: YAML reads `1e-4`
+    as a string, and stable-baselines3 would fail deep inside on it."""
+    coerced = _as_type_of(key, value, default)
+    if key in VALID_RANGES and not VALID_RANGES[key][1](coerced):
+        raise HarnessError(f"hyper-parameter {key}: must be {VALID_RANGES[key][0]}, got {value!r}")
+    return coerced
+
+
+def _as_type_of(key: str, value: Any, default: Any) -> Any:
     def number(kind):
         try:
             parsed = float(value) if isinstance(value, (int, float, str)) and not isinstance(value, bool) else None
@@ -123,31 +156,35 @@ def _coerce(key: str, value: Any, default: Any) -> Any:
     if isinstance(default, (int, float)):
         return number(type(default))
     if isinstance(default, list):
-        if not (isinstance(value, list) and value and all(isinstance(v, int) and v > 0 for v in value)):
+        widths = isinstance(value, list) and value and all(type(v) is int and v > 0 for v in value)  # not bool
+        if not widths:
             raise HarnessError(f"hyper-parameter {key}: expected a list of layer widths such as [256, 256], "
                                f"got {value!r}")
         return value
     return value
 
 
-def _state_env(suite, task: str, first_seed: int):
-    """One suite env as a gymnasium env on its state vector, each episode a fresh layout."""
+def _state_env(suite, task: str, seed: int, env_index: int, first_episode: int):
+    """One suite env as a gymnasium env on its state vector, each episode a fresh layout of its own block
+    (`seeding.rl_training_episode_seed`), counting on from `first_episode` (the layouts a resumed
+    training has already used are not drawn again)."""
     import gymnasium
 
     class SuiteStateEnv(gymnasium.Env):
         def __init__(self):
             self.env = suite.make_env(task, render=False)
-            state = self.env.reset(first_seed)["state"]
+            self.episodes_started = first_episode
+            state = self.env.reset(seeding.rl_training_episode_seed(seed, env_index, first_episode))["state"]
             self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, state.shape, np.float32)
             self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (self.env.action_dim,), np.float32)
-            self._episode, self._t = 0, 0
+            self._t = 0
 
         def reset(self, *, seed=None, options=None):
             super().reset(seed=seed)
             self._t = 0
-            obs = self.env.reset(first_seed + self._episode)
-            self._episode += 1
-            return obs["state"].astype(np.float32), {}
+            layout = seeding.rl_training_episode_seed(seed_of_expert, env_index, self.episodes_started)
+            self.episodes_started += 1
+            return self.env.reset(layout)["state"].astype(np.float32), {}
 
         def step(self, action):
             obs, success, info = self.env.step(action)
@@ -159,23 +196,22 @@ def _state_env(suite, task: str, first_seed: int):
         def close(self):
             self.env.close()
 
+    seed_of_expert = seed  # gymnasium's reset(seed=...) shadows the name inside the class
     return SuiteStateEnv()
 
 
-def _vector_env(suite, task: str, config: RLTrainingConfig, normalizer: Path | None):
-    """The training envs; with `normalize`, wrapped in VecNormalize (its statistics loaded from
-    `normalizer` when resuming)."""
+def _vector_env(suite, task: str, config: RLTrainingConfig, first_episodes: list[int], normalizer: Path | None):
+    """The training envs, env i drawing its layouts from episode `first_episodes[i]` of its block; with
+    `normalize`, wrapped in VecNormalize (its statistics loaded from `normalizer` when resuming)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
-    # Each env its own block of training layouts: env i starts at RL_SEED_BASE + seed * 1e5 * n_envs ...
-    base = RL_SEED_BASE + config.seed * seeding.EPISODES_PER_SEED * config.n_envs
     # VecMonitor inside VecNormalize: the episode returns it reports are the task's own rewards.
-    env = VecMonitor(DummyVecEnv([(lambda i=i: _state_env(suite, task, base + i * seeding.EPISODES_PER_SEED))
+    env = VecMonitor(DummyVecEnv([(lambda i=i: _state_env(suite, task, config.seed, i, first_episodes[i]))
                                   for i in range(config.n_envs)]))
     params = config.resolved_hyperparameters()
     if not params["normalize"]:
         return env
-    if normalizer is not None and normalizer.exists():
+    if normalizer is not None:
         return VecNormalize.load(str(normalizer), env)
     return VecNormalize(env, gamma=params["gamma"])
 
@@ -196,13 +232,14 @@ def training_return(model) -> float | None:
     return float(np.mean(returns)) if returns else None
 
 
-def measure_success(model, env, episodes: int, transform=lambda state: state.astype(np.float32)) -> float:
-    """Deterministic success over the demonstration seeds of --seed 0 (held out from RL training)."""
+def measure_success(model, env, episodes: int, seed: int, transform=lambda state: state.astype(np.float32)) -> float:
+    """Deterministic success over the selection layouts of the expert's seed: layouts it never trained
+    on, and none of those it will demonstrate on or policies are evaluated on."""
 
     def act(obs):
         return model.predict(transform(obs["state"]), deterministic=True)[0]
 
-    wins = sum(run_episode(env, act, seeding.demo_episode_seed(0, i)).success for i in range(episodes))
+    wins = sum(run_episode(env, act, seeding.rl_selection_episode_seed(seed, i)).success for i in range(episodes))
     return wins / episodes
 
 
@@ -215,120 +252,212 @@ def _build_model(config: RLTrainingConfig, env):
                       device="cpu", **params)
 
 
+@dataclass(frozen=True)
+class ExpertFolder:
+    """The files of one expert folder: the expert (agent, statistics, record, curve) and its training state."""
+
+    path: Path
+
+    agent = property(lambda self: self.path / "expert.zip")
+    statistics = property(lambda self: self.path / "expert_normalize.pkl")
+    record = property(lambda self: self.path / "expert.json")
+    curve = property(lambda self: self.path / "learning_curve.png")
+    checkpoint = property(lambda self: self.path / "checkpoint.zip")
+    checkpoint_statistics = property(lambda self: self.path / "checkpoint_normalize.pkl")
+    state = property(lambda self: self.path / "checkpoint.json")
+    replay_buffer = property(lambda self: self.path / "replay_buffer.pkl")
+    lock = property(lambda self: self.path / ".lock")
+
+    def read_json(self, path: Path, what: str) -> dict[str, Any]:
+        try:
+            return json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise HarnessError(f"{path} ({what}) is unreadable ({exc}); pass --restart to train afresh") from exc
+
+
+def _check_folder(folder: ExpertFolder, config: RLTrainingConfig, identity: dict[str, Any],
+                  restart: bool) -> dict[str, Any] | None:
+    """Before any env is built: the training state to resume (None: train afresh), or one HarnessError
+    saying why this folder cannot take this training."""
+    for path in (folder.path, *folder.path.parents):
+        if path.exists() and not path.is_dir():
+            raise HarnessError(f"--out: {path} is a file, not a folder")
+    if restart:
+        return None
+    if not folder.state.exists():
+        if folder.record.exists():
+            kept = folder.read_json(folder.record, "the expert's record")
+            raise HarnessError(f"{folder.path} holds a finished expert ({kept.get('algorithm')}, {kept.get('steps')} "
+                               "steps) and no checkpoint to go on from; pass --restart to replace it, or --out "
+                               "for another experts root")
+        return None
+    previous = folder.read_json(folder.state, "the training checkpoint")
+    if previous.get("config") != identity:
+        changed = sorted(k for k in identity if (previous.get("config") or {}).get(k) != identity[k])
+        raise HarnessError(f"{folder.path} holds an expert in training under another config ({', '.join(changed)}); "
+                           "pass --restart to train it afresh")
+    needed = [folder.checkpoint] + ([folder.checkpoint_statistics]
+                                    if config.resolved_hyperparameters()["normalize"] else [])
+    if config.algo not in ON_POLICY:
+        needed.append(folder.replay_buffer)
+    missing = [path.name for path in needed if not path.exists()]
+    if missing:
+        raise HarnessError(f"{folder.path}: the checkpoint lacks {', '.join(missing)}; pass --restart to train "
+                           "it afresh")
+    done = previous["state"]["steps_done"]
+    if config.steps < done:
+        raise HarnessError(f"{folder.path} has trained {done} steps already: --steps must be at least that "
+                           "(the step target may only grow)")
+    return previous["state"]
+
+
+def _replace_together(files: dict[Path, Any]) -> None:
+    """Each (target, writer) written to a temp file first, then all swapped in back to back, so a kill
+    leaves (almost surely) the old set or the new one, never an agent beside another's statistics."""
+    import tempfile
+
+    temps = {}
+    try:
+        for target, write in files.items():
+            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=temp_prefix(target), suffix=f".tmp{target.suffix}")
+            os.close(fd)
+            temps[target] = Path(tmp)
+            write(Path(tmp))
+        for target, tmp in temps.items():
+            os.replace(tmp, target)
+    finally:
+        for tmp in temps.values():
+            tmp.unlink(missing_ok=True)
+
+
 def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, *, restart: bool = False,
                  progress: bool = True) -> dict[str, Any]:
     """Train (or resume) an RL expert; returns its expert.json record."""
+    suite.check_task(config.task)
+    _algorithm_class(config.algo)  # installed, or one error before anything is built
+    folder = ExpertFolder(Path(out_root or experts_root()) / suite.name / config.task)
+    identity = config.same_run(suite.config.simulator_options)
+    _check_folder(folder, config, identity, restart)
+    folder.path.mkdir(parents=True, exist_ok=True)
+    lock = Lock(folder.lock)
+    if not lock.acquire(wait=False):
+        raise HarnessError(f"{folder.path} is in use by {lock.holder()}")
+    try:
+        return _train_locked(suite, config, folder, identity, restart, progress)
+    finally:
+        lock.release()
+
+
+def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identity: dict[str, Any], restart: bool,
+                  progress: bool) -> dict[str, Any]:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
-    suite.check_task(config.task)
     algo_class = _algorithm_class(config.algo)
-    if config.algo in ON_POLICY and config.eval_every % config.n_envs:
-        raise HarnessError(f"--eval-every ({config.eval_every}) must be a multiple of --envs ({config.n_envs})")
-    out = Path(out_root or experts_root()) / suite.name / config.task
-    checkpoint, state_path = out / "checkpoint.zip", out / "checkpoint.json"
-    buffer_path, normalizer_path = out / "replay_buffer.pkl", out / "checkpoint_normalize.pkl"
+    state = _check_folder(folder, config, identity, restart)  # again, now that no other process can change it
+    if state is None:
+        # Training afresh: nothing of an earlier training (another algorithm's replay buffer, its
+        # statistics, its expert) may be mixed with this one's files.
+        for stale in (folder.checkpoint, folder.checkpoint_statistics, folder.state, folder.replay_buffer,
+                      folder.agent, folder.statistics, folder.record, folder.curve):
+            stale.unlink(missing_ok=True)
+        state = {"steps_done": 0, "curve": [], "seconds": 0.0, "best_success": -1.0,
+                 "episodes_started": [0] * config.n_envs}
+    resuming = state["steps_done"] > 0
     # One torch thread per learner: with two, PPO ran 7x slower on this 2-core machine (simulators.md).
     torch.set_num_threads(1)
-    resuming = state_path.exists() and not restart
-    state: dict[str, Any] = {"steps_done": 0, "curve": [], "seconds": 0.0, "best_success": -1.0}
-    identity = config.same_run(suite.config.simulator_options)
-    if resuming:
-        previous = json.loads(state_path.read_text())
-        if previous["config"] != identity:
-            changed = sorted(k for k in identity if previous["config"].get(k) != identity[k])
-            raise HarnessError(f"{out} holds an expert in training under another config ({', '.join(changed)}); "
-                               "pass --restart to train it afresh")
-        if config.resolved_hyperparameters()["normalize"] and not normalizer_path.exists():
-            raise HarnessError(f"{out}: the checkpoint's observation statistics ({normalizer_path.name}) are "
-                               "missing; pass --restart to train it afresh")
-        state = previous["state"]
-    env = _vector_env(suite, config.task, config, normalizer_path if resuming else None)
+    env = _vector_env(suite, config.task, config, state["episodes_started"],
+                      folder.checkpoint_statistics if resuming and config.resolved_hyperparameters()["normalize"]
+                      else None)
     transform = _observation_transform(env)
     if resuming:
-        model = algo_class.load(checkpoint, env=env, device="cpu")
-        if buffer_path.exists():
-            model.load_replay_buffer(buffer_path)
+        model = algo_class.load(folder.checkpoint, env=env, device="cpu")
+        if config.algo not in ON_POLICY:
+            model.load_replay_buffer(folder.replay_buffer)
         if progress:
-            print(f"resumed {out} at step {state['steps_done']}")
+            print(f"resumed {folder.path} at step {state['steps_done']}")
     else:
         model = _build_model(config, env)
-    out.mkdir(parents=True, exist_ok=True)
     eval_env = suite.make_env(config.task, render=False)
-    started = time.perf_counter()
+    segment_started = [time.perf_counter()]
 
-    def save_pair(agent, agent_path: Path, statistics_path: Path) -> None:
-        """The agent and the observation statistics it acts through, both written first and then
-        swapped in back to back, so a kill leaves the old pair or the new one."""
-        agent.save(agent_path.with_suffix(".tmp.zip"))
+    def record_of(finished: bool) -> dict[str, Any]:
+        best = next(point for point in state["curve"] if point["success"] == state["best_success"])
+        return {
+            "suite": suite.name, "task": config.task, "algorithm": config.algo, "config": dataclasses.asdict(config),
+            "hyperparameters": config.resolved_hyperparameters(), "steps": state["steps_done"], "finished": finished,
+            "training_seeds": "seeding.rl_training_episode_seed(seed, env, i): env i's own block of layouts",
+            "evaluation_seeds": f"seeding.rl_selection_episode_seed(seed, i), i < {config.eval_episodes}",
+            "success_curve": state["curve"], "success": state["best_success"],
+            "expert_steps": best["steps"],  # the expert is the agent of the first measurement at the best success
+            "train_seconds": state["seconds"] + time.perf_counter() - segment_started[0],
+            "simulator_versions": suite.versions(), "simulator_options": suite.config.simulator_options,
+            "provenance": provenance.environment(), "rl_packages": provenance.package_versions(RL_PACKAGES),
+            "reproduce": config.command_line(),
+        }
+
+    def agent_files(agent, agent_path: Path, statistics_path: Path) -> dict[Path, Any]:
+        files = {agent_path: lambda tmp: agent.save(tmp)}
         if hasattr(env, "obs_rms"):
-            env.save(str(statistics_path.with_suffix(".tmp.pkl")))
-            os.replace(statistics_path.with_suffix(".tmp.pkl"), statistics_path)
-        os.replace(agent_path.with_suffix(".tmp.zip"), agent_path)
+            files[statistics_path] = lambda tmp: env.save(str(tmp))
+        return files
 
-    def save_expert(agent) -> None:
-        save_pair(agent, out / "expert.zip", out / "expert_normalize.pkl")
+    def measure_and_keep(agent) -> None:
+        """Success of the agent as trained so far; a new best becomes the expert (agent, statistics and
+        record together); then a checkpoint to resume from."""
+        state["steps_done"] = int(agent.num_timesteps)
+        state["episodes_started"] = [int(n) for n in env.get_attr("episodes_started")]
+        success = measure_success(agent, eval_env, config.eval_episodes, config.seed, transform)
+        state["curve"].append({"steps": state["steps_done"], "success": success,
+                               "train_return": training_return(agent)})
+        bar.set_postfix(success=f"{100 * success:.0f}%")
+        if success > state["best_success"]:
+            state["best_success"] = success
+            _replace_together({**agent_files(agent, folder.agent, folder.statistics),
+                               folder.record: lambda tmp: _write_json(tmp, record_of(finished=False))})
+        files = agent_files(model, folder.checkpoint, folder.checkpoint_statistics)
+        if config.algo not in ON_POLICY:
+            files[folder.replay_buffer] = lambda tmp: model.save_replay_buffer(tmp)
+        state["seconds"] += time.perf_counter() - segment_started[0]
+        segment_started[0] = time.perf_counter()
+        files[folder.state] = lambda tmp: _write_json(tmp, {"config": identity, "state": state})
+        _replace_together(files)
 
-    def save_checkpoint() -> None:
-        state["seconds"] += time.perf_counter() - started_segment[0]
-        started_segment[0] = time.perf_counter()
-        save_pair(model, checkpoint, normalizer_path)
-        if hasattr(model, "save_replay_buffer"):
-            model.save_replay_buffer(out / "replay_buffer.tmp.pkl")
-            os.replace(out / "replay_buffer.tmp.pkl", buffer_path)
-        write_json_atomic(state_path, {"config": identity, "state": state})
-
-    started_segment = [started]
     bar = tqdm(total=config.steps, initial=state["steps_done"], desc=f"{config.algo} {config.task}",
                unit="step", disable=not progress)
 
     class Progress(BaseCallback):
         def _on_step(self) -> bool:
-            state["steps_done"] = int(self.num_timesteps)
             bar.update(self.training_env.num_envs)
-            if state["steps_done"] % config.eval_every < self.training_env.num_envs:
-                success = measure_success(self.model, eval_env, config.eval_episodes, transform)
-                state["curve"].append({"steps": state["steps_done"], "success": success,
-                                       "train_return": training_return(self.model)})
-                bar.set_postfix(success=f"{100 * success:.0f}%")
-                if success > state["best_success"]:
-                    state["best_success"] = success
-                    save_expert(self.model)
-                save_checkpoint()
             return True
+
+        def _on_rollout_start(self) -> None:
+            # A rollout starts after the previous one's update (PPO) or gradient steps (SAC/TQC): the
+            # agent measured and checkpointed here is the one trained on every step so far, and a PPO
+            # checkpoint holds no half-collected rollout that a resume would lose.
+            last = state["curve"][-1]["steps"] if state["curve"] else 0
+            if self.model.num_timesteps >= (last // config.eval_every + 1) * config.eval_every:
+                measure_and_keep(self.model)
 
     remaining = config.steps - state["steps_done"]
     try:
         if remaining > 0:
             model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=False, progress_bar=False)
+        if not state["curve"] or state["curve"][-1]["steps"] != model.num_timesteps:
+            measure_and_keep(model)  # the agent after its last update
     finally:
         bar.close()
         env.close()
-    if not state["curve"] or state["curve"][-1]["steps"] != state["steps_done"]:
-        success = measure_success(model, eval_env, config.eval_episodes, transform)
-        state["curve"].append({"steps": state["steps_done"], "success": success,
-                               "train_return": training_return(model)})
-        if success > state["best_success"]:
-            state["best_success"] = success
-            save_expert(model)
-        save_checkpoint()
-    eval_env.close()
-    record = {
-        "suite": suite.name, "task": config.task, "algorithm": config.algo, "config": dataclasses.asdict(config),
-        "hyperparameters": config.resolved_hyperparameters(), "steps": state["steps_done"],
-        "training_seeds": f"episode layouts from {RL_SEED_BASE} + seed * {seeding.EPISODES_PER_SEED} * n_envs on",
-        "evaluation_seeds": f"demo_episode_seed(0, i), i < {config.eval_episodes}",
-        "success_curve": state["curve"], "success": state["best_success"],
-        # The expert is the agent of the first measurement that reached the best success.
-        "expert_steps": next(point["steps"] for point in state["curve"] if point["success"] == state["best_success"]),
-        "train_seconds": state["seconds"],
-        "simulator_versions": suite.versions(), "simulator_options": suite.config.simulator_options,
-        "provenance": provenance.environment(), "reproduce": config.command_line(),
-    }
-    write_json_atomic(out / "expert.json", record)
-    _plot_curve(record, out / "learning_curve.png")
+        eval_env.close()
+    record = record_of(finished=True)
+    _replace_together({folder.record: lambda tmp: _write_json(tmp, record),
+                       folder.curve: lambda tmp: _plot_curve(record, tmp)})
     return record
+
+
+def _write_json(path: Path, value: Any) -> None:
+    path.write_text(json.dumps(value, indent=2, sort_keys=True) + "\n")
 
 
 def _plot_curve(record: dict[str, Any], path: Path) -> None:
@@ -368,7 +497,10 @@ class RLExpert:
     def unavailable(cls, task: str) -> str | None:
         directory = experts_root() / cls.suite_name / task
         if (directory / "expert.json").exists():
-            record = json.loads((directory / "expert.json").read_text())
+            try:
+                record = json.loads((directory / "expert.json").read_text())
+            except (OSError, ValueError) as exc:
+                return f"the RL expert's record {directory / 'expert.json'} is unreadable ({exc})"
             needed = ["expert.zip"] + (["expert_normalize.pkl"] if record.get("hyperparameters", {}).get("normalize")
                                        else [])
             missing = [name for name in needed if not (directory / name).exists()]

@@ -179,7 +179,7 @@ def cmd_expert_train(args: argparse.Namespace) -> int:
     record = train_expert(suite, config, Path(args.out) if args.out else None, restart=args.restart,
                           progress=not args.quiet)
     print(f"expert {record['algorithm']} on {suite.name}/{args.task}: best success "
-          f"{100 * record['success']:.1f}% over {args.eval_episodes} held-out episodes (the agent of step "
+          f"{100 * record['success']:.1f}% over {args.eval_episodes} selection episodes (the agent of step "
           f"{record['expert_steps']}) after {record['steps']} steps "
           f"({record['train_seconds'] / 60:.1f} min)")
     return 0
@@ -189,8 +189,12 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
     from harness.report.expert_table import write_expert_table
 
     suite = _suite(args.suite)
+    tasks = suite.resolve_tasks(args.tasks)
+    missing = _expert_reasons(suite, tasks)  # every task's expert, before the first is measured
+    if missing:
+        raise HarnessError(f"no expert for {', '.join(missing)} here: {next(iter(missing.values()))}")
     ensure_output_dir(Path(args.out), "--out")
-    write_expert_table(suite, suite.resolve_tasks(args.tasks), args.episodes, args.seed, Path(args.out))
+    write_expert_table(suite, tasks, args.episodes, args.seed, Path(args.out))
     return 0
 
 
@@ -401,8 +405,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(ran_table(finished) + "\n".join(where_lines(report_dir)))
     failed = [message for status, message in outcomes.values() if status == "failed"]
     if failed:
-        raise HarnessError(f"{len(failed)} of {len(jobs)} runs failed (first: {failed[0]}); their errors and "
-                           "tracebacks are in the run.json files listed above")
+        raise HarnessError(f"{len(failed)} of {len(jobs)} runs failed (first: {failed[0]}); each is listed above, "
+                           "with its run.json (error and traceback inside) where it began")
     return 0
 
 

@@ -73,6 +73,9 @@ class RunTimings:
     steps: int
     data_wait_share: float
     dataset_in_memory: bool
+    # CPU seconds of the run's processes (training and evaluation workers) this session; None in
+    # records older than the field.
+    cpu_seconds_this_session: float | None = None
 
 
 @dataclass

@@ -148,6 +148,15 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     other = RLTrainingConfig(**{**config.__dict__, "steps": 2048, "seed": 1})
     with pytest.raises(Exception, match="under another config \\(seed\\)"):
         train_expert(suite, other, tmp_path, progress=False)
+    with pytest.raises(Exception, match="has trained 1536 steps already"):  # the step target only grows
+        train_expert(suite, RLTrainingConfig(**{**config.__dict__, "steps": 1024}), tmp_path, progress=False)
+    # A resumed training draws new layouts, where each env stopped: 200-step episodes, so 6 layouts in
+    # the first 1,024 steps (a reset, then 5 more), then a reset and 2 more in the next 512.
+    state = json.loads((folder / "checkpoint.json").read_text())["state"]
+    assert state["episodes_started"] == [9]
+    assert longer["finished"] and "stable-baselines3" in longer["rl_packages"]
+    # The expert's record is rewritten with each new best agent, so the two always describe one agent.
+    assert longer["success"] == max(point["success"] for point in longer["success_curve"])
     # The registered expert loads it and acts; collection measures it like a scripted one.
     monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path))
     name, expert = make_expert(suite, "adroit-rl", "door")
@@ -187,9 +196,49 @@ def test_hyperparameter_overrides_take_their_defaults_types():
     assert config.hyperparameters == {"learning_rate": 1e-4, "n_steps": 2048}
     assert isinstance(config.hyperparameters["n_steps"], int)
     for bad, message in [({"net_arch": 256}, "list of layer widths"), ({"normalize": "yes"}, "true or false"),
-                         ({"n_steps": 10.5}, "an integer"), ({"gamma": "high"}, "a number")]:
+                         ({"n_steps": 10.5}, "an integer"), ({"gamma": "high"}, "a number"),
+                         ({"net_arch": [True]}, "list of layer widths"), ({"batch_size": 1}, "must be at least 2"),
+                         ({"gamma": 5}, "must be in \\(0, 1\\]"), ({"learning_rate": -1}, "must be above 0"),
+                         ({"n_epochs": 0}, "must be at least 1")]:
         with pytest.raises(HarnessError, match=message):
             RLTrainingConfig("adroit", "door", "ppo", 10, hyperparameters=bad)
+
+
+def test_every_numeric_hyperparameter_has_a_valid_range():
+    from experts.sb3_rl import HYPERPARAMETERS, VALID_RANGES
+
+    numeric = {key for params in HYPERPARAMETERS.values() for key, value in params.items()
+               if isinstance(value, (int, float)) and not isinstance(value, bool)}
+    assert numeric == set(VALID_RANGES)
+
+
+def test_an_expert_folder_is_checked_before_training(suite, tmp_path):
+    """A finished expert is replaced only with --restart (which clears every file of the old one), an
+    expert folder in use by another process or a file in the way is one error, before any env is built."""
+    from experts.sb3_rl import RLTrainingConfig, train_expert
+    from harness.locks import Lock
+
+    folder = tmp_path / "adroit" / "door"
+    folder.mkdir(parents=True)
+    (folder / "expert.json").write_text(json.dumps({"algorithm": "sac", "steps": 5}))
+    (folder / "replay_buffer.pkl").write_text("an earlier SAC training's")
+    config = RLTrainingConfig("adroit", "door", "ppo", steps=256, eval_every=256, eval_episodes=1,
+                              hyperparameters={"n_steps": 256, "batch_size": 64, "n_epochs": 1})
+    with pytest.raises(Exception, match=r"holds a finished expert \(sac, 5 steps\).*pass --restart"):
+        train_expert(suite, config, tmp_path, progress=False)
+    (folder / "expert.json").write_text("{not json")
+    with pytest.raises(Exception, match="expert.json .* is unreadable"):
+        train_expert(suite, config, tmp_path, progress=False)
+    lock = Lock(folder / ".lock")
+    assert lock.acquire(wait=False)
+    with pytest.raises(Exception, match="is in use by"):
+        train_expert(suite, config, tmp_path, progress=False, restart=True)
+    lock.release()
+    record = train_expert(suite, config, tmp_path, progress=False, restart=True)
+    assert record["algorithm"] == "ppo" and not (folder / "replay_buffer.pkl").exists()
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(Exception, match="is a file, not a folder"):
+        train_expert(suite, config, tmp_path / "a_file", progress=False)
 
 
 def test_dry_run_knows_the_length_of_demos_that_run_to_the_cap(tmp_path, monkeypatch, capsys):

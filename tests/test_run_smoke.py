@@ -59,7 +59,8 @@ def test_rerun_skips_completed_runs(smoke_run, capsys):
     assert record_path.read_text() == before
     # It ends with what ran: the run's row (method, task, seed, success, floor, time) and the files.
     what_ran = out.split("what ran", 1)[1]
-    assert "| method | task | seed | success (%) | untrained (%) | time (min, last session) |" in what_ran
+    assert ("| method | task | seed | success (%) | untrained (%) | time (min, last session) "
+            "| CPU (min, last session) |") in what_ran
     assert "| DP [ours, smoke] | button-press-topdown | 0 |" in what_ran
     assert f"tables: {root / 'runs' / 'report' / 'tables.tex'}" in what_ran
     assert "learning curves: " in what_ran
@@ -91,6 +92,26 @@ def test_corrupt_dataset_is_a_clear_error_and_nothing_is_lost(smoke_run, tmp_pat
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "corrupt" in err[0] and str(dataset) in err[0]
     assert sorted(p.relative_to(data) for p in data.rglob("*")) == files_before
+
+
+def test_demos_that_cannot_be_had_fail_each_run_without_a_second_try(smoke_run, tmp_path, capsys):
+    """`harness run` tries a dataset once: its training jobs fail on that error, naming it, instead of
+    collecting (or reading) it again each."""
+    _, root = smoke_run
+    data = tmp_path / "data"
+    shutil.copytree(root / "data", data)
+    dataset = next(data.rglob("*.zarr"))
+    shutil.rmtree(dataset / "meta" / "episode_ends")
+    rc = main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp,dp_depth", "--out",
+               str(tmp_path / "runs"), "--data", str(data), "--quiet"])
+    captured = capsys.readouterr()
+    # One error line for the dataset, as it was tried; then the command's own.
+    assert rc == 2 and captured.err.count("corrupt") == 2 and captured.err.startswith(f"error: dataset {dataset}")
+    assert "grid: 0 of 2 jobs finished, 2 failed" in captured.out
+    runs = tmp_path / "runs" / "smoke" / "button-press-topdown"
+    for policy in ("dp", "dp_depth"):  # no record to point at: the line says why
+        assert f"  failed: {runs / policy / 'smoke' / 'seed_0'}: no demos (dataset {dataset} is corrupt" in captured.out
+    assert not (tmp_path / "runs" / "smoke" / "button-press-topdown").exists()
 
 
 def test_unknown_policy_and_budget_fail_before_any_work(tmp_path, capsys):
@@ -193,6 +214,30 @@ def test_inference_bench_and_asynchronous_evaluation(smoke_run, tmp_path):
     result = json.loads((run / "eval_2_async+te0.01.json").read_text())
     assert result["execution"] == {"asynchronous": True, "temporal_ensemble": 0.01}
     assert [e["seed"] for e in result["episodes"]] == [1_000_000_000, 1_000_000_001]  # the same initial states
+
+
+def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
+    """The record's CPU seconds are the run's own and its evaluation workers' (reaped when it ends):
+    at least what the children reaped during the command used, at most the command's total."""
+    import os
+
+    import yaml
+
+    _, root = smoke_run
+    from harness.budgets import load_budget
+
+    budget = {k: v for k, v in load_budget("smoke").items() if k != "_source"}
+    budget["defaults"]["eval"]["workers"] = 2
+    (tmp_path / "two_workers.yaml").write_text(yaml.safe_dump(budget))
+    before = os.times()
+    assert main(["run", "--suite", "smoke", "--policies", "dp", "--budget", str(tmp_path / "two_workers.yaml"),
+                 "--out", str(tmp_path / "runs"), "--data", str(root / "data"), "--quiet"]) == 0
+    after = os.times()
+    children = after.children_user + after.children_system - before.children_user - before.children_system
+    total = children + after.user + after.system - before.user - before.system
+    run = tmp_path / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0" / "run.json"
+    recorded = json.loads(run.read_text())["timings"]["cpu_seconds_this_session"]
+    assert children > 0 and children <= recorded <= total
 
 
 def test_sigterm_marks_the_run_interrupted_and_leaves_no_worker_processes(smoke_run, tmp_path):

@@ -102,17 +102,21 @@ class LocalBackend(GridBackend):
     name = "local"
 
     def run(self, grid, settings, resources, progress=True):
+        failed_demos = {}
         for job in grid.collect_jobs(settings.data_root):
             try:
                 collect_job(job, settings)
-            except HarnessError as exc:  # its training jobs fail on it too, each recorded
+            except HarnessError as exc:  # its training jobs fail on it, without collecting it again
                 print(f"error: {exc}", file=sys.stderr)
+                failed_demos[job.key(settings.data_root)] = str(exc)
         bar = _Progress(len(grid.train), progress)
         outcomes = {}
         try:
             for job in grid.train:
                 bar.update(running=1)
-                status, message = train_job(job, settings)
+                reason = failed_demos.get(job.collect.key(settings.data_root))
+                status, message = (("failed", f"no demos ({reason})") if reason is not None
+                                   else train_job(job, settings))
                 outcomes[str(job.identity)] = (status, message)
                 bar.update(running=0, finished=status, message=message)
         finally:

@@ -180,6 +180,9 @@ def summary(grid: Grid, outcomes: dict[str, Any], out_root: Path) -> list[str]:
     finished = len(grid.train) - len(failed) - len(skipped)
     lines = [f"grid: {finished} of {len(grid.train)} jobs finished, {len(failed)} failed"
              + (f", {len(skipped)} skipped (held by another live process; run again when it ends)" if skipped else "")]
-    lines += [f"  failed: {RunDir.of(out_root, job.identity).record_path} (error and traceback inside)"
-              for job in failed]
+    for job in failed:
+        record = RunDir.of(out_root, job.identity).record_path
+        # A run that failed before it began (its demos) has no record: its message says why.
+        lines.append(f"  failed: {record} (error and traceback inside)" if record.exists()
+                     else f"  failed: {record.parent}: {outcomes[str(job.identity)][1]}")
     return lines

@@ -7,6 +7,7 @@ is skipped, an interrupted one resumes from its `latest` checkpoint, a failed on
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -124,6 +125,14 @@ def policy_metrics(eval_history: list[dict[str, Any]], suite: str, top_k: int | 
             "evaluations": [Evaluation(row["epoch"], row["success_rate"]) for row in eval_history]}
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its children already reaped (a run's
+    evaluation workers, once its evaluator is closed): what a run costs whatever else shares the
+    machine, where its wall time does not."""
+    times = os.times()
+    return times.user + times.system + times.children_user + times.children_system
+
+
 def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Path, data_root: Path,
             progress: bool = True, logger: str = "none", restart: bool = False,
             verify: bool = True, device: str = "auto") -> RunRecord | None:
@@ -170,7 +179,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         device=str(device), device_name=device_name(device), precision=config.train.precision)
     run_dir.write_record(record)
     evaluator = None
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), _cpu_seconds()
     try:
         context = policy_context_for(config, suite, dataset)
         seed_everything(seed)
@@ -203,7 +212,9 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
             setattr(record, key, value)
         record.status, record.finished = "complete", now()
         record.parameters = sum(p.numel() for p in policy.parameters())
-        record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory)
+        evaluator.close()  # its workers, once reaped, count in this run's CPU time
+        record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory,
+                                    _cpu_seconds() - cpu_started)
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:

@@ -30,6 +30,9 @@ def ran_table(records: list[RunRecord]) -> str:
             # The session that finished it: a run resumed after an interruption counts its last part only.
             "time (min, last session)": "—" if record.timings is None else
             f"{record.timings.seconds_this_session / 60:.1f}",
+            # Its processes' CPU time: the cost that does not depend on what else shared the machine.
+            "CPU (min, last session)": "—" if record.timings is None or record.timings.cpu_seconds_this_session is None
+            else f"{record.timings.cpu_seconds_this_session / 60:.1f}",
         })
     return to_markdown(pd.DataFrame(rows))
 
