@@ -469,7 +469,7 @@ def _plot_curve(record: dict[str, Any], path: Path) -> None:
     steps = [point["steps"] for point in record["success_curve"]]
     success = [100 * point["success"] for point in record["success_curve"]]
     figure, axis = plt.subplots(figsize=(5.6, 3.2))
-    axis.plot(steps, success, marker="o", label="success (held-out layouts)")
+    axis.plot(steps, success, marker="o", label="success (layouts it never trained on)")
     axis.set(xlabel="environment steps", ylabel="success (%)", ylim=(-2, 102),
              title=f"{record['algorithm'].upper()} expert, {record['suite']} {record['task']}")
     axis.grid(alpha=0.3)

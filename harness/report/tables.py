@@ -176,7 +176,8 @@ def expert_table(expert_csvs: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, pd
                          "ours": float(row["ours_%"]), "paper": float(paper_rate.get(row["task"], np.nan))})
     df = pd.DataFrame(rows)
     df["Δ"] = df["ours"] - df["paper"]
-    index = [f"{r.suite} {r.group}: {r.task}" for r in df.itertuples()]
+    # A suite whose one group bears its name (Adroit) is named once.
+    index = [f"{r.suite}{'' if r.group == r.suite else ' ' + r.group}: {r.task}" for r in df.itertuples()]
     means = pd.DataFrame({"ours": df["ours"].values, "paper": df["paper"].values}, index=index)
     cells = pd.DataFrame({"attempts": df["attempts"].astype(str).values, "ours": df["ours"].map(format_cell).values,
                           "paper": df["paper"].map(format_cell).values, "Δ": df["Δ"].map(_signed).values}, index=index)
