@@ -8,6 +8,14 @@ from harness.runs import RunRecord, finished_records, read_record
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "runs"
 
 
+def _the_fields_of(value, stored):
+    """`value` with, at every level, only the keys `stored` has (a record read from an older file
+    holds the fields added since at their defaults)."""
+    if isinstance(value, dict) and isinstance(stored, dict):
+        return {key: _the_fields_of(value[key], stored[key]) for key in stored if key in value}
+    return value
+
+
 def test_committed_records_read_and_round_trip():
     records = finished_records(RESULTS)
     assert records, "results/runs holds finished run records"
@@ -17,5 +25,5 @@ def test_committed_records_read_and_round_trip():
         again = RunRecord.from_json(record.to_json(), "round trip")
         assert again.to_json() == record.to_json()
         # What the file holds is what the record holds (fields added since then take their defaults).
-        assert {k: v for k, v in record.to_json().items() if k in stored} == stored
+        assert _the_fields_of(record.to_json(), stored) == stored
         assert read_record(path / "run.json").config_hash == record.config.hash()
