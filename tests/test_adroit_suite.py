@@ -255,3 +255,17 @@ def test_dry_run_knows_the_length_of_demos_that_run_to_the_cap(tmp_path, monkeyp
     # 30 demos x 200 steps (every Adroit episode runs to its cap) = 94 batches of 64, x 20 epochs.
     assert "1,880 steps each" in out and "guessing" not in out
     assert not (tmp_path / "runs").exists() and not (tmp_path / "data").exists()
+
+
+def test_expert_success_checks_every_tasks_expert_before_measuring(tmp_path, monkeypatch, capsys):
+    from harness.cli import main
+
+    experts = tmp_path / "experts" / "adroit" / "door"
+    experts.mkdir(parents=True)
+    (experts / "expert.json").write_text("{not json")
+    monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path / "experts"))
+    assert main(["expert-success", "--suite", "adroit", "--tasks", "door,hammer", "--episodes", "1",
+                 "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: no expert for door, hammer here: ") and "unreadable" in err[0]
+    assert not (tmp_path / "out").exists()
