@@ -228,6 +228,7 @@ def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
 
     budget = {k: v for k, v in load_budget("smoke").items() if k != "_source"}
     budget["defaults"]["eval"]["workers"] = 2
+    budget["defaults"]["train"]["epochs"] = 2  # 3 evaluations: the workers' CPU still dwarfs the training's
     (tmp_path / "two_workers.yaml").write_text(yaml.safe_dump(budget))
     before = os.times()
     assert main(["run", "--suite", "smoke", "--policies", "dp", "--budget", str(tmp_path / "two_workers.yaml"),
