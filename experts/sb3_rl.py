@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from harness import provenance, seeding
-from harness.atomic import temp_prefix
+from harness.atomic import json_text, write_atomic_together
 from harness.errors import HarnessError
 from harness.locks import Lock
 from harness.suites.rollout import run_episode
@@ -311,25 +311,6 @@ def _check_folder(folder: ExpertFolder, config: RLTrainingConfig, identity: dict
     return previous["state"]
 
 
-def _replace_together(files: dict[Path, Any]) -> None:
-    """Each (target, writer) written to a temp file first, then all swapped in back to back, so a kill
-    leaves (almost surely) the old set or the new one, never an agent beside another's statistics."""
-    import tempfile
-
-    temps = {}
-    try:
-        for target, write in files.items():
-            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=temp_prefix(target), suffix=f".tmp{target.suffix}")
-            os.close(fd)
-            temps[target] = Path(tmp)
-            write(Path(tmp))
-        for target, tmp in temps.items():
-            os.replace(tmp, target)
-    finally:
-        for tmp in temps.values():
-            tmp.unlink(missing_ok=True)
-
-
 def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, *, restart: bool = False,
                  progress: bool = True) -> dict[str, Any]:
     """Train (or resume) an RL expert; returns its expert.json record."""
@@ -414,15 +395,15 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
         bar.set_postfix(success=f"{100 * success:.0f}%")
         if success > state["best_success"]:
             state["best_success"] = success
-            _replace_together({**agent_files(agent, folder.agent, folder.statistics),
-                               folder.record: lambda tmp: _write_json(tmp, record_of(finished=False))})
+            write_atomic_together({**agent_files(agent, folder.agent, folder.statistics),
+                               folder.record: lambda tmp: tmp.write_text(json_text(record_of(finished=False)))})
         files = agent_files(model, folder.checkpoint, folder.checkpoint_statistics)
         if config.algo not in ON_POLICY:
             files[folder.replay_buffer] = lambda tmp: model.save_replay_buffer(tmp)
         state["seconds"] += time.perf_counter() - segment_started[0]
         segment_started[0] = time.perf_counter()
-        files[folder.state] = lambda tmp: _write_json(tmp, {"config": identity, "state": state})
-        _replace_together(files)
+        files[folder.state] = lambda tmp: tmp.write_text(json_text({"config": identity, "state": state}))
+        write_atomic_together(files)
 
     bar = tqdm(total=config.steps, initial=state["steps_done"], desc=f"{config.algo} {config.task}",
                unit="step", disable=not progress)
@@ -451,13 +432,9 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
         env.close()
         eval_env.close()
     record = record_of(finished=True)
-    _replace_together({folder.record: lambda tmp: _write_json(tmp, record),
+    write_atomic_together({folder.record: lambda tmp: tmp.write_text(json_text(record)),
                        folder.curve: lambda tmp: _plot_curve(record, tmp)})
     return record
-
-
-def _write_json(path: Path, value: Any) -> None:
-    path.write_text(json.dumps(value, indent=2, sort_keys=True) + "\n")
 
 
 def _plot_curve(record: dict[str, Any], path: Path) -> None:

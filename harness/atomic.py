@@ -31,28 +31,52 @@ def temp_prefix(path: Path) -> str:
     return f".{Path(path).name}.{HOST}.{os.getpid()}."
 
 
-def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """`write(tmp)` into a temporary file beside `path` (same suffix, so writers that infer the
-    format from it work), then rename it over `path`."""
-    path = Path(path)
+def _temp_beside(path: Path) -> Path:
+    """An empty temp file beside `path`, with its suffix (writers that infer the format from it work)
+    and the user's umask."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=temp_prefix(path), suffix=f".tmp{path.suffix}")
     os.close(fd)
     try:
         os.chmod(tmp, 0o666 & ~_UMASK)
-        write(Path(tmp))
-        os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return Path(tmp)
+
+
+def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """`write(tmp)` into a temporary file beside `path`, then rename it over `path`."""
+    write_atomic_together({Path(path): write})
+
+
+def write_atomic_together(files: dict[Path, Callable[[Path], None]]) -> None:
+    """Each `write(tmp)` into a temp file beside its path first, then all renamed over their paths back
+    to back: files that describe one another (an agent and its statistics) are not left half old, half
+    new by a failed writer, and a kill between the renames is the only window."""
+    temps: dict[Path, Path] = {}
+    try:
+        for path, write in files.items():
+            temps[Path(path)] = _temp_beside(Path(path))
+            write(temps[Path(path)])
+        for path, tmp in temps.items():
+            os.replace(tmp, path)
+    finally:
+        for tmp in temps.values():
+            tmp.unlink(missing_ok=True)  # renamed ones are gone already
 
 
 def write_text_atomic(path: Path, text: str) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
+def json_text(value: Any) -> str:
+    """How the harness writes JSON: indented, keys sorted, one trailing newline."""
+    return json.dumps(value, indent=2, sort_keys=True) + "\n"
+
+
 def write_json_atomic(path: Path, value: Any) -> None:
-    write_text_atomic(path, json.dumps(value, indent=2, sort_keys=True) + "\n")
+    write_text_atomic(path, json_text(value))
 
 
 def write_jsonl_atomic(path: Path, rows: list[dict[str, Any]]) -> None:

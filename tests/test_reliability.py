@@ -361,6 +361,33 @@ def test_atomic_writes_keep_the_umask(tmp_path):
     assert (tmp_path / "table.md").stat().st_mode & 0o777 == 0o644
 
 
+def test_files_written_together_are_all_new_or_all_old(tmp_path):
+    """An RL expert's agent, statistics and record: a writer that fails leaves every old file and no
+    temp; otherwise all are new, with the user's umask like any atomic write."""
+    from harness.atomic import write_atomic_together
+
+    agent, record = tmp_path / "expert.zip", tmp_path / "expert.json"
+    agent.write_text("old agent")
+    record.write_text("old record")
+
+    def fails(tmp):
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        write_atomic_together({agent: lambda tmp: tmp.write_text("new agent"), record: fails})
+    assert (agent.read_text(), record.read_text()) == ("old agent", "old record")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["expert.json", "expert.zip"]
+    previous = os.umask(0o022)
+    try:
+        write_atomic_together({agent: lambda tmp: tmp.write_text("new agent"),
+                               record: lambda tmp: tmp.write_text("new record")})
+    finally:
+        os.umask(previous)
+    assert (agent.read_text(), record.read_text()) == ("new agent", "new record")
+    assert {p.stat().st_mode & 0o777 for p in (agent, record)} == {0o644}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["expert.json", "expert.zip"]
+
+
 # --- 5. broken run directories: one error line, never a traceback --------------------------------
 def test_broken_run_records_and_weights_are_one_error_line(tmp_path, capsys):
     pytest.importorskip("torch")
