@@ -204,18 +204,21 @@ def read_record(path: Path) -> RunRecord:
     return RunRecord.from_json(values, str(path))
 
 
-def finished_records(root: Path) -> list[tuple[RunRecord, Path]]:
-    """Every complete run record under `root` (sorted by path); unreadable ones are named and skipped."""
+def run_records(root: Path) -> list[tuple[RunRecord, Path]]:
+    """Every readable run record under `root`, finished or not (sorted by path); unreadable ones are
+    named and skipped."""
     found = []
     for path in sorted(Path(root).rglob("run.json")):
         try:
-            record = read_record(path)
+            found.append((read_record(path), path.parent))
         except HarnessError as exc:
             print(f"warning: skipping {exc}")
-            continue
-        if record.finished_ok:
-            found.append((record, path.parent))
     return found
+
+
+def finished_records(root: Path) -> list[tuple[RunRecord, Path]]:
+    """Every complete run record under `root` (sorted by path); unreadable ones are named and skipped."""
+    return [(record, path) for record, path in run_records(root) if record.finished_ok]
 
 
 @dataclass

@@ -34,8 +34,9 @@ def _runs(scores: dict[str, dict[str, list[float]]]) -> pd.DataFrame:
 def test_intervals_cover_the_mean_and_separate_clear_winners():
     runs = _runs({"h3dp": {"a": [90, 95, 100], "b": [80, 85, 90]},
                   "dp": {"a": [10, 20, 30], "b": [0, 5, 10]}})
-    matrices, tasks = intervals.score_matrices(runs, _method_of)
-    assert tasks == ["a", "b"] and [m.name for m in matrices] == ["H3DP", "DP"]
+    scores = intervals.score_matrices(runs, _method_of)
+    matrices, tasks = scores.matrices, scores.tasks
+    assert tasks == ["a", "b"] and [m.name for m in matrices] == ["H3DP", "DP"] and not scores.left_out
     h3dp, dp = method_key("h3dp", "cpu"), method_key("dp", "cpu")
     assert matrices[h3dp].shape == (3, 2)
     cells, means = intervals.aggregate_table(matrices, tasks)
@@ -56,28 +57,62 @@ def test_intervals_are_reproducible_and_leave_the_callers_generator_alone(tmp_pa
     np.random.seed(123)
     expected_draw = np.random.rand()
     np.random.seed(123)
-    first = intervals.aggregate_table(*intervals.score_matrices(runs, _method_of))[0]
+    scores = intervals.score_matrices(runs, _method_of)
+    first = intervals.aggregate_table(scores.matrices, scores.tasks)[0]
     assert np.random.rand() == expected_draw
-    second = intervals.aggregate_table(*intervals.score_matrices(runs, _method_of))[0]
+    second = intervals.aggregate_table(scores.matrices, scores.tasks)[0]
     pd.testing.assert_frame_equal(first, second)
-    path = intervals.improvement_figure(intervals.score_matrices(runs, _method_of)[0], "metaworld", tmp_path)
+    path = intervals.improvement_figure(scores.matrices, "metaworld", tmp_path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_one_seed_gets_no_interval_and_no_improvement_figure(tmp_path):
     single = _runs({"h3dp": {"a": [40]}, "dp": {"a": [35]}})
-    matrices, tasks = intervals.score_matrices(single, _method_of)
-    cells, _ = intervals.aggregate_table(matrices, tasks)
+    scores = intervals.score_matrices(single, _method_of)
+    matrices = scores.matrices
+    cells, _ = intervals.aggregate_table(matrices, scores.tasks)
     assert cells.loc[method_key("dp", "cpu"), "mean"] == "35.0 (n=1)"
     assert intervals.improvement_figure(matrices, "metaworld", tmp_path) is None
 
 
-def test_only_tasks_and_seeds_every_method_has_enter_the_aggregate():
+def test_only_tasks_every_method_has_enter_the_aggregate():
     runs = _runs({"h3dp": {"a": [50, 60, 70], "b": [10, 20]}, "dp": {"a": [30, 40], "c": [90]}})
-    matrices, tasks = intervals.score_matrices(runs, _method_of)
-    assert tasks == ["a"]
-    assert matrices[method_key("h3dp", "cpu")].tolist() == [[0.5], [0.6], [0.7]]
-    assert matrices[method_key("dp", "cpu")].tolist() == [[0.3], [0.4]]
+    scores = intervals.score_matrices(runs, _method_of)
+    assert scores.tasks == ["a"] and not scores.left_out
+    assert scores.matrices[method_key("h3dp", "cpu")].tolist() == [[0.5], [0.6], [0.7]]
+    assert scores.matrices[method_key("dp", "cpu")].tolist() == [[0.3], [0.4]]
+
+
+def test_runs_pair_up_by_count_not_by_seed_number_and_every_run_left_out_is_named():
+    """The stratified bootstrap resamples each task on its own: a method needs as many runs on each
+    task, not the same seed numbers. Runs beyond its fewest are left out, by name."""
+    runs = _runs({"dp": {"a": [30, 40, 50], "b": [60]}})
+    runs.loc[runs.task == "b", "seed"] = 7  # seed 7 on b, seeds 0-2 on a
+    scores = intervals.score_matrices(runs, _method_of)
+    assert scores.matrices[method_key("dp", "cpu")].tolist() == [[0.3, 0.6]]
+    assert scores.left_out == ["DP [ours, cpu]: seed 1 on a (1 run(s) on each of its other tasks)",
+                               "DP [ours, cpu]: seed 2 on a (1 run(s) on each of its other tasks)"]
+    lacking = intervals.score_matrices(runs, _method_of, tasks=["a", "z"])
+    assert not lacking.matrices and lacking.left_out == ["DP [ours, cpu]: no run on z"]
+
+
+def test_three_seeds_on_one_task_show_their_range_not_a_95_percent_interval():
+    """A percentile bootstrap of 3 runs on one task is their min and max (a draw of the lowest run
+    three times has a chance of 1/27 > 2.5%): the cell says "range". 4 runs, or 3 on 2 tasks, get [ ]."""
+    three = _runs({"h3dp": {"a": [46, 35, 39]}})
+    cells, _ = intervals.aggregate_table(*_matrices_and_tasks(three))
+    assert cells.loc[method_key("h3dp", "cpu"), "mean"] == "40.0 (range 35.0-46.0)"
+    assert cells.loc[method_key("h3dp", "cpu"), "IQM"] == "40.0"
+    for enough in (_runs({"h3dp": {"a": [46, 35, 39, 44]}}), _runs({"h3dp": {"a": [46, 35, 39], "b": [1, 2, 3]}})):
+        cell = intervals.aggregate_table(*_matrices_and_tasks(enough))[0].loc[method_key("h3dp", "cpu"), "mean"]
+        assert "[" in cell and "range" not in cell
+    assert [intervals.too_few_for_an_interval(np.zeros(shape)) for shape in ((3, 1), (2, 2), (4, 1), (2, 3), (3, 2))] \
+        == [True, True, False, False, False]
+
+
+def _matrices_and_tasks(runs: pd.DataFrame):
+    scores = intervals.score_matrices(runs, _method_of)
+    return scores.matrices, scores.tasks
 
 
 @pytest.mark.sim
@@ -215,6 +250,62 @@ def test_a_record_of_todays_policy_files_is_current_even_from_a_dirty_tree():
     record.policy_source_hash, record.code_sha = policy_source_hash("dp"), "0123456789abcdef-dirty"
     assert code_note(record) == ""
     record.policy_source_hash = "0" * 64
-    assert code_note(record) == "uncommitted code 0123456"
+    assert code_note(record) == "uncommitted code 0123456, policy files 00000000"
     record.code_sha = "0123456789abcdef"
     assert code_note(record) == "older code 0123456"
+
+
+def test_the_current_codes_tasks_pick_the_intervals_and_every_row_or_run_left_out_is_said(tmp_path, capsys):
+    """An older-code row (let in by --older-code) without a run on a task the current code shares
+    is left out and named, instead of narrowing every row's tasks; so is a run beyond a method's
+    fewest per task, and a record that did not finish."""
+    import json
+
+    source = ROOT / "results" / "runs" / "metaworld"
+    runs = tmp_path / "runs" / "metaworld"
+    for task, policy, seed in [("button-press-topdown", "dp", 0), ("button-press-topdown", "dp", 1),
+                               ("drawer-open", "dp", 0), ("button-press-topdown", "dp3", 0),
+                               ("button-press-topdown", "dp3", 1), ("button-press-topdown", "dp_depth", 0)]:
+        shutil.copytree(source / task / policy / "cpu" / f"seed_{seed}", runs / task / policy / "cpu" / f"seed_{seed}")
+    for seed in (0, 1):  # DP3's code, as if it had changed since
+        path = runs / "button-press-topdown" / "dp3" / "cpu" / f"seed_{seed}" / "run.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), "policy_source_hash": "0" * 64}))
+    unfinished = runs / "button-press-topdown" / "dp_depth" / "cpu" / "seed_0"
+    (unfinished / "run.json").write_text(json.dumps({**json.loads((unfinished / "run.json").read_text()),
+                                                     "status": "running"}))
+    capsys.readouterr()
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "a"), "--ci", "--older-code",
+                 "--table", "per_task"]) == 0
+    out = capsys.readouterr().out
+    assert f"note: {unfinished} is left out: status 'running'" in out
+    assert "metaworld intervals: left out DP [ours, cpu]: seed 1 on button-press-topdown (1 run(s) on each of its " \
+           "other tasks)" in out
+    assert "metaworld intervals: left out DP3 (older code " in out and "[ours, cpu]: no run on drawer-open" in out
+    table = (tmp_path / "a" / "intervals_metaworld.md").read_text()
+    assert "| DP [ours, cpu] |" in table and "1 x 2" in table and "DP3" not in table
+    per_task = (tmp_path / "a" / "per_task_metaworld.md").read_text()
+    dp_row = next(line for line in per_task.splitlines() if line.startswith("| DP [ours, cpu]"))
+    assert dp_row.count("(n=1)") == 1  # drawer-open's one seed beside button-press-topdown's two
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "b"), "--ci",
+                 "--table", "per_task"]) == 0
+    assert "metaworld intervals: left out DP3 (older code " in capsys.readouterr().out
+
+
+def test_two_dirty_trees_at_one_commit_are_two_rows(tmp_path):
+    """Runs of uncommitted code name their policy files' hash: two different dirty trees at one
+    commit make two rows, so neither's seed 0 is counted twice in one mean."""
+    import json
+
+    from harness.report.write import aggregate, load_runs
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu" / "seed_0"
+    for name, source_hash in (("x", "a" * 64), ("y", "b" * 64)):
+        target = tmp_path / name / "seed_0"
+        shutil.copytree(source, target)
+        record = json.loads((target / "run.json").read_text())
+        record.update(code_sha="1234567abcdef-dirty", policy_source_hash=source_hash)
+        (target / "run.json").write_text(json.dumps(record))
+    rows = aggregate(load_runs(tmp_path))
+    assert sorted(rows.note) == ["uncommitted code 1234567, policy files aaaaaaaa",
+                                 "uncommitted code 1234567, policy files bbbbbbbb"]
+    assert rows.n_seeds.tolist() == [1, 1]

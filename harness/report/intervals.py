@@ -1,26 +1,33 @@
 """`harness report --ci`: how sure our rows are, computed with rliable (Agarwal et al., "Deep RL at
 the Edge of the Statistical Precipice", NeurIPS 2021), the field's statistics library, the way its
-authors use it: over (seed, task) scores of a suite, never per task from a handful of seeds (with 3
-seeds a per-task percentile bootstrap is just the seeds' min and max).
+authors use it: over the (run, task) scores of a suite.
 
 Per suite, over the tasks every one of our methods (of the current code) ran: the mean and the
-interquartile mean (IQM) of the per-seed, per-task scores with 95% stratified-bootstrap intervals
-(seeds resampled within each task), and the probability of improvement P(X > Y) for each pair of
-our methods with at least 2 seeds each (the Mann-Whitney statistic averaged over tasks), as a
-figure. The intervals cover seed-to-seed and task variation of the per-seed metric; the episode
-noise inside each evaluation and the optimism of a top-k over evaluations are inside that metric.
-The paper's rows are printed numbers without their runs: they get no interval. One seed: "n=1".
+interquartile mean (IQM) of the per-seed, per-task scores with stratified percentile-bootstrap
+intervals (runs resampled within each task, the tasks held fixed), and the probability of
+improvement P(X > Y) + P(X = Y)/2 for each pair of our methods with at least 2 runs each (the
+Mann-Whitney statistic averaged over tasks), as a figure. The intervals cover run-to-run (seed)
+variation on these tasks, not task variation; the episode noise inside each evaluation is inside the
+per-seed metric, and so is the upward bias of a top-k over evaluations, which no interval corrects.
+The paper's rows are printed numbers without their runs: they get no interval. One run: "n=1".
+
+The 95% is nominal: a percentile bootstrap over a few runs covers less. With very few runs it is not
+an interval at all: when a draw that repeats the lowest run of every task has a chance of 2.5% or
+more (n runs on m tasks: (1/n)^(n m) >= 0.025, i.e. 3 runs on one task, 2 runs on one or two), the
+percentile "interval" of the mean is the range of the runs' means. Those cells say "range", not [ ].
 """
 
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from harness.atomic import write_atomic
+from harness.errors import HarnessError
 from harness.report.tables import RowKey, ordered
 
 CONFIDENCE = 0.95
@@ -36,14 +43,12 @@ def _rliable():
     try:
         from rliable import library, metrics
     except ImportError as exc:
-        from harness.errors import HarnessError
-
         raise HarnessError("--ci needs rliable: pip install -e '.[stats]'") from exc
     return library, metrics
 
 
 def _estimate(scores, func, reps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """rliable's point estimate and 95% interval of `func` over `scores` (a matrix, or a pair of
+    """rliable's point estimate and percentile interval (nominal 95%) of `func` over `scores` (a matrix, or a pair of
     matrices for a probability of improvement), from a seeded generator."""
     import warnings
 
@@ -63,24 +68,54 @@ def _estimate(scores, func, reps: int | None = None) -> tuple[np.ndarray, np.nda
     return np.asarray(point["x"]), np.asarray(interval["x"])
 
 
-def score_matrices(runs: pd.DataFrame, method_of) -> tuple[dict[RowKey, np.ndarray], list[str]]:
-    """Per method, its (seed x task) success fractions over the tasks all methods ran, with the
-    seeds every one of those tasks has (rliable's stratified bootstrap needs equal runs per task)."""
+@dataclass
+class ScoreMatrices:
+    """Per method, its (run x task) success fractions over the tasks all methods share, and each run
+    or method the matrices leave out, with why (the report prints them)."""
+
+    matrices: dict[RowKey, np.ndarray]
+    tasks: list[str]
+    left_out: list[str] = field(default_factory=list)
+
+
+def score_matrices(runs: pd.DataFrame, method_of, tasks: list[str] | None = None) -> ScoreMatrices:
+    """The matrices rliable takes, over `tasks` (default: those every method ran). A method without
+    a run on one of them is left out. rliable's stratified bootstrap needs as many runs on each task:
+    a method with more runs on some tasks keeps its lowest seeds there, as many as its fewest."""
     by_method = {method_of(row): group for row, group in
                  runs.groupby(["policy", "budget", "note"], sort=False)}
-    tasks = sorted(set.intersection(*(set(g.task) for g in by_method.values()))) if by_method else []
-    matrices = {}
+    if tasks is None:
+        tasks = sorted(set.intersection(*(set(g.task) for g in by_method.values()))) if by_method else []
+    matrices, left_out = {}, []
     for method, group in by_method.items():
-        group = group[group.task.isin(tasks)]
-        seeds = sorted(set.intersection(*(set(g.seed) for _, g in group.groupby("task")))) if tasks else []
-        if seeds:
-            table = group.pivot_table(index="seed", columns="task", values="success", aggfunc="first")
-            matrices[method] = table.loc[seeds, tasks].to_numpy(dtype=np.float64) / 100
-    return {m: matrices[m] for m in ordered(matrices)}, tasks
+        repeated = group[group.duplicated(["task", "seed"])]
+        if not repeated.empty:  # the report keeps one run per seed and row before it gets here
+            raise HarnessError(f"{method.label()}: seed {repeated.seed.iloc[0]} on {repeated.task.iloc[0]} twice")
+        missing = [t for t in tasks if t not in set(group.task)]
+        if missing or not tasks:
+            left_out.append(f"{method.label()}: no run on {', '.join(missing) or 'a task all methods share'}")
+            continue
+        per_task = {t: group[group.task == t].sort_values("seed") for t in tasks}
+        runs_each = min(len(g) for g in per_task.values())
+        for task, g in per_task.items():
+            left_out += [f"{method.label()}: seed {seed} on {task} ({runs_each} run(s) on each of its other tasks)"
+                         for seed in g.seed.iloc[runs_each:]]
+        matrices[method] = np.stack([g.success.to_numpy(dtype=np.float64)[:runs_each] / 100
+                                     for g in per_task.values()], axis=1)
+    return ScoreMatrices({m: matrices[m] for m in ordered(matrices)}, list(tasks), left_out)
+
+
+def too_few_for_an_interval(scores: np.ndarray) -> bool:
+    """Whether a percentile bootstrap of these (run x task) scores returns the range of the runs'
+    means rather than an interval: a draw repeating the lowest run of every task has a chance of
+    (1/n)^(n m), at least the 2.5% below the interval's bottom."""
+    n, m = scores.shape
+    return n > 1 and (1 / n) ** (n * m) >= (1 - CONFIDENCE) / 2
 
 
 def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Mean and IQM over (seed, task) scores with 95% stratified-bootstrap intervals: (cells, means)."""
+    """Mean and IQM over (run, task) scores with stratified-bootstrap intervals: (cells, means). Too
+    few runs for an interval: the mean shows the range of the runs' means, the IQM its value alone."""
     _, metrics = _rliable()
 
     def aggregates(x: np.ndarray) -> np.ndarray:
@@ -90,16 +125,23 @@ def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tup
     for method, scores in matrices.items():
         point, interval = _estimate(scores, aggregates)
         (mean, iqm), (low, high) = 100 * point, 100 * interval
-        seeds = scores.shape[0]
-        spread = [f" [{lo:.1f}, {hi:.1f}]" if seeds > 1 else " (n=1)" for lo, hi in zip(low, high, strict=True)]
+        runs = scores.shape[0]
+        if runs == 1:
+            spread = [" (n=1)", " (n=1)"]
+        elif too_few_for_an_interval(scores):
+            lowest, highest = 100 * scores.min(axis=0).mean(), 100 * scores.max(axis=0).mean()
+            spread = [f" (range {lowest:.1f}-{highest:.1f})", ""]
+        else:
+            spread = [f" [{lo:.1f}, {hi:.1f}]" for lo, hi in zip(low, high, strict=True)]
         cells[method] = {"mean": f"{mean:.1f}{spread[0]}", "IQM": f"{iqm:.1f}{spread[1]}",
-                         "seeds x tasks": f"{seeds} x {len(tasks)}"}
-        means[method] = {"mean": mean, "IQM": iqm, "seeds x tasks": np.nan}
+                         "runs x tasks": f"{runs} x {len(tasks)}"}
+        means[method] = {"mean": mean, "IQM": iqm, "runs x tasks": np.nan}
     return pd.DataFrame(cells).T, pd.DataFrame(means).T
 
 
 def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path) -> Path | None:
-    """P(X > Y) with 95% intervals for every pair of our methods (X before Y in the paper's order)."""
+    """P(X > Y) + P(X = Y)/2 with bootstrap intervals for every pair of our methods with 2 or more runs
+    (X before Y in the paper's order)."""
     _, metrics = _rliable()
     pairs = [(x, y) for x, y in itertools.combinations(matrices, 2)
              if matrices[x].shape[0] > 1 and matrices[y].shape[0] > 1]  # one seed has no spread to compare
@@ -123,9 +165,14 @@ def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path
     ax.set_yticks(range(len(pairs)), [f"{x.label()}  >  {y.label()}" for x, y in pairs], fontsize=8)
     ax.axvline(0.5, color="gray", ls="--", lw=1)
     ax.set_xlim(-0.03, 1.03)
-    ax.set_xlabel("P(X > Y): probability that a run of X beats a run of Y on a task (95% CI)")
+    few = any(too_few_for_an_interval(matrices[m]) for pair in pairs for m in pair)
+    ax.set_xlabel("P(X > Y) + P(X = Y)/2: a run of X against a run of Y on a task (ties count half); "
+                  + ("too few runs: the percentile bootstrap gives no 95% interval" if few
+                     else "nominal 95% percentile-bootstrap interval"), fontsize=8)
     ax.invert_yaxis()
-    ax.set_title(f"{suite}: probability of improvement over seeds and tasks (rliable)", fontsize=10)
+    runs = ", ".join(sorted({f"{matrices[m].shape[0]} runs x {matrices[m].shape[1]} task(s)"
+                             for pair in pairs for m in pair}))
+    ax.set_title(f"{suite}: probability of improvement over runs on fixed tasks ({runs}; rliable)", fontsize=10)
     fig.tight_layout()
     path = out / f"probability_of_improvement_{suite}.png"
     # "tight": long method labels and the values right of the axes stay inside the image.

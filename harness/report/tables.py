@@ -117,6 +117,7 @@ def comparison_table(spec: ComparisonSpec, ours: pd.DataFrame) -> tuple[pd.DataF
     mine = ours[ours.policy.isin(policies)]
     tasks = list(dict.fromkeys(reference.task)) + [t for t in dict.fromkeys(mine.task) if t not in set(reference.task)]
     budgets = list(dict.fromkeys(mine.budget)) or ["cpu"]
+    most_seeds = mine.n_seeds.max() if "n_seeds" in mine and not mine.empty else np.nan
     cell_rows, mean_rows, labels = [], [], []
     for budget in budgets:
         for label, candidates in spec.rows:
@@ -131,7 +132,8 @@ def comparison_table(spec: ComparisonSpec, ours: pd.DataFrame) -> tuple[pd.DataF
             stds = {t: runs.success_std.get(t, np.nan) for t in tasks}
             labels.append(RowKey(label, "ours", budget, note))
             mean_rows.append(means)
-            cell_rows.append({t: format_cell(means[t], stds[t]) for t in tasks})
+            seeds = runs.n_seeds if "n_seeds" in runs else pd.Series(dtype=float)
+            cell_rows.append({t: format_cell(means[t], stds[t], seeds.get(t, np.nan), most_seeds) for t in tasks})
     # Our rows average the tasks all our filled rows share, so their averages compare.
     filled = [row for row in mean_rows if any(not np.isnan(v) for v in row.values())]
     common = [t for t in tasks if filled and all(not np.isnan(row[t]) for row in filled)]
@@ -215,10 +217,12 @@ def _mean(values) -> float:
     return float(np.mean(values)) if values else np.nan
 
 
-def format_cell(mean: float, std: float = np.nan) -> str:
+def format_cell(mean: float, std: float = np.nan, seeds: float = np.nan, most_seeds: float = np.nan) -> str:
+    """A table cell: mean ± std, and (n=N) when it has fewer seeds than the table's fullest cell."""
     if pd.isna(mean):
         return "—"
-    return f"{mean:.1f}" if pd.isna(std) else f"{mean:.1f} ± {std:.1f}"
+    cell = f"{mean:.1f}" if pd.isna(std) else f"{mean:.1f} ± {std:.1f}"
+    return cell + (f" (n={int(seeds)})" if seeds < most_seeds else "")
 
 
 def _signed(value: float) -> str:

@@ -30,15 +30,19 @@ from harness.provenance import REPO_ROOT
 from harness.report import intervals, paper, tables
 from harness.report.markdown import to_markdown
 from harness.report.tables import METHOD_NAMES, RowKey, format_cell, ordered, row_label, row_source, with_paper_delta
-from harness.runs import finished_records
+from harness.runs import run_records
 
 TABLE_NAMES = ("summary", "per_task", "expert", *tables.COMPARISONS, "inference_speed")
-PROTOCOL = ("Success rates in \\%; per training seed {k} of its evaluation success rates over training "
-            "(Section 4.1.1's top-k protocol), {episodes} evaluation episodes of at most {cap} steps each, "
-            "mean $\\pm$ std over {seeds} seed(s); rows marked (paper) are the paper's numbers; a row marked "
-            "(older code SHA) ran on a commit whose policy source files differ from the current ones "
-            "(SHA +n: its runs, in any suite, ran at SHA and n later commits with the same policy files); "
-            "--- = no run.")
+# The captions' protocol: what a per-seed number is, how seeds combine (the tables with a std), and
+# what the row notes mean.
+PER_SEED = ("Success rates in \\%; per training seed {k} of its evaluation success rates over training, the "
+            "untrained (epoch-0) evaluation excluded (Section 4.1.1's top-k protocol), {episodes} evaluation "
+            "episodes of at most {cap} steps each")
+ACROSS_SEEDS = ("mean $\\pm$ population std (ddof 0) over {seeds} seed(s), (n=N) where a cell has fewer seeds "
+                "than others")
+NOTES = ("rows marked (paper) are the paper's numbers; a row marked (older code SHA) ran on a commit whose policy "
+         "source files differ from the current ones (SHA +n: its runs, in any suite, ran at SHA and n later commits "
+         "with the same policy files); --- = no run.")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -55,8 +59,15 @@ def provenance_note(policy_provenance: dict) -> str:
     return "random init" if policy_provenance.get("encoder_weights") == "random" else ""
 
 
-CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha}",
+# "uncommitted" names the policy files' hash too: two dirty trees at one commit are two codes.
+CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha}, policy files {files}",
               "unknown": "code {sha} unknown here"}
+
+
+def _code_note(status: str, sha: str, version: str) -> str:
+    """CODE_NOTES' text of a code origin ("" for this checkout's code)."""
+    files = "unrecorded" if not version or version.startswith("commit ") else version[:8]
+    return CODE_NOTES[status].format(sha=sha, files=files) if status else ""
 
 
 @dataclass(frozen=True)
@@ -97,7 +108,7 @@ def code_note(record) -> str:
     source files differ from today's, `uncommitted code <sha>` when they differ and it ran on a dirty
     tree, `code <sha> unknown here` when that cannot be told."""
     origin = code_origin(record)
-    return CODE_NOTES[origin.status].format(sha=origin.sha) if origin.status else ""
+    return _code_note(origin.status, origin.sha, origin.version)
 
 
 def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
@@ -129,11 +140,16 @@ def _task_episode_cap(record) -> int:
 
 
 def load_runs(runs_root: Path) -> pd.DataFrame:
-    """One row per finished run. Runs of one policy code (the same source hash) share one note, and so
-    one table row, whichever commits they ran at: the note names the first commit they ran at (by
-    start time) and counts the others, over the runs of that policy and budget in every suite."""
+    """One row per finished run (each record left out, as unfinished or failed, is named). Runs of one
+    policy code (the same source hash) share one note, and so one table row, whichever commits they
+    ran at: the note names the first commit they ran at (by start time) and counts the others, over
+    the runs of that policy and budget in every suite."""
     rows = []
-    for record, path in finished_records(runs_root):
+    for record, path in run_records(runs_root):
+        if not record.finished_ok:
+            print(f"note: {path} is left out: status {record.status!r}"
+                  + ("" if record.status != "complete" else ", no top-k success"))
+            continue
         identity, origin = record.identity, code_origin(record)
         rows.append({"suite": identity.suite, "group": record.group, "task": identity.task,
                      "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
@@ -158,8 +174,8 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     keys = ["policy", "budget", "code_status", "code_version"]
     named = frame.groupby(keys, sort=False)[["started", "code_sha"]].apply(first_commit_and_count).rename("commits")
     commits = frame.join(named, on=keys).commits
-    frame["note"] = [join_notes(provenance, CODE_NOTES[status].format(sha=sha) if status else "")
-                     for provenance, status, sha in zip(frame.provenance_note, frame.code_status, commits, strict=True)]
+    frame["note"] = [join_notes(provenance, _code_note(status, sha, version)) for provenance, status, sha, version
+                     in zip(frame.provenance_note, frame.code_status, commits, frame.code_version, strict=True)]
     return frame
 
 
@@ -254,8 +270,12 @@ def per_task_table(long: pd.DataFrame, suite: str) -> tuple[pd.DataFrame, pd.Dat
     stds = subset.pivot_table(index="method", columns="task", values="success_std", aggfunc="first", dropna=False)
     means = means.reindex(index=ordered(means.index), columns=tasks)
     stds = stds.reindex(index=means.index, columns=tasks)
-    cells = pd.DataFrame({t: [format_cell(m, s) for m, s in zip(means[t], stds[t], strict=True)] for t in tasks},
-                         index=means.index)
+    seeds = subset.pivot_table(index="method", columns="task", values="n_seeds", aggfunc="first")
+    seeds = seeds.reindex(index=means.index, columns=tasks).where(
+        pd.Series([row_source(m) == "ours" for m in means.index], index=means.index), axis=0)
+    most = seeds.max().max()
+    cells = pd.DataFrame({t: [format_cell(m, s, n, most) for m, s, n in zip(means[t], stds[t], seeds[t], strict=True)]
+                          for t in tasks}, index=means.index)
     return cells, means
 
 
@@ -428,9 +448,9 @@ def _latex_text(text: str) -> str:
 def write_report(runs_root: Path, out: Path, table_names: list[str] | None = None,
                  compare_paper: bool = False, ci: bool = False, older_code: bool = False) -> pd.DataFrame:
     """Every table asked for; `ci` adds, per suite, an `intervals_<suite>` table (rliable's mean and
-    IQM of our methods with 95% intervals) and the probability-of-improvement figure
+    IQM of our methods with bootstrap intervals) and the probability-of-improvement figure
     (harness.report.intervals); `older_code` lets rows of older code into those too, under their
-    own labels (by default they are left out, so they never narrow the tasks the current code shares)."""
+    own labels, where they have runs on the tasks the current code's methods share."""
     names = list(table_names or TABLE_NAMES)
     unknown = sorted(set(names) - set(TABLE_NAMES))
     if unknown:
@@ -445,8 +465,9 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     ours = aggregate(runs) if not runs.empty else pd.DataFrame()
     long = pd.concat([ours, paper_rows(suites)], ignore_index=True)
     seeds = ", ".join(str(n) for n in sorted(set(ours.n_seeds))) if not ours.empty else "0"
-    protocol = PROTOCOL.format(k=_top_k_phrase(runs), seeds=seeds, episodes=_values(runs, "episodes"),
-                               cap=_values(runs, "episode_cap")) + not_run_here(suites)
+    per_seed = PER_SEED.format(k=_top_k_phrase(runs), episodes=_values(runs, "episodes"),
+                               cap=_values(runs, "episode_cap"))
+    protocol = f"{per_seed}, {ACROSS_SEEDS.format(seeds=seeds)}; {NOTES}" + not_run_here(suites)
     written = []
     if needs_runs:
         csv = long.assign(method=long.method.map(row_label)).to_csv(index=False, float_format="%.2f")
@@ -468,7 +489,7 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
             written.append(learning_curves(runs, suite, out))
     if ci:
         for suite in suites:
-            written += _write_intervals(writer, runs, suite, out, protocol, older_code)
+            written += _write_intervals(writer, runs, suite, out, f"{per_seed}; {NOTES}", older_code)
     if "expert" in names:
         csvs = _expert_csvs(runs_root)
         if csvs:
@@ -505,20 +526,41 @@ def _method_of(key: tuple[str, str, str]) -> RowKey:
 def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path, protocol: str,
                      older_code: bool) -> list[Path]:
     """`--ci`: the suite's aggregate table with intervals (methods, not ablation variants, over the
-    tasks they all ran) and its probability-of-improvement figure."""
+    tasks they all ran) and its probability-of-improvement figure. The tasks are those the current
+    code's methods share; with `older_code`, rows of older code enter when they have runs on all of
+    them. Every row or run left out is named."""
     from harness.budgets import variants
 
     methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
-    methods = methods if older_code else current_code_rows(methods)
-    matrices, tasks = intervals.score_matrices(methods, _method_of)
-    if not matrices:
-        print(f"{suite}: no task that all our methods ran (of the current code); intervals table skipped")
+    current = current_code_rows(methods)
+    if not older_code:
+        older = methods[~methods.index.isin(current.index)]
+        for key in dict.fromkeys(zip(older.policy, older.budget, older.note, strict=True)):
+            print(f"{suite} intervals: left out {_method_of(key).label()}: not the current code "
+                  "(--older-code lets it in)")
+        methods = current
+    shared = intervals.score_matrices(current, _method_of).tasks
+    scores = intervals.score_matrices(methods, _method_of, shared)
+    for line in scores.left_out:
+        print(f"{suite} intervals: left out {line}")
+    if not scores.matrices:
+        print(f"{suite}: no task that all our methods ran" + ("" if older_code else " (of the current code)")
+              + "; intervals table skipped")
         return []
+    matrices, tasks = scores.matrices, scores.tasks
     cells, means = intervals.aggregate_table(matrices, tasks)
+    few = any(intervals.too_few_for_an_interval(m) for m in matrices.values())
+    runs_counts = ", ".join(str(n) for n in sorted({m.shape[0] for m in matrices.values()}))
     writer.table(f"intervals_{suite}", cells, means, f"Our methods on {suite} over the {len(tasks)} task(s) all of "
-                 "them ran: mean and interquartile mean (IQM) of the per-seed, per-task success with 95\\% "
-                 "stratified-bootstrap intervals (rliable; seeds resampled within each task; they cover seed and "
-                 "task variation of the per-seed metric; n=1: one seed, no interval). " + protocol, paper_delta=False)
+                 f"them ran, {runs_counts} run(s) (seeds) per task: mean and interquartile mean (IQM; with fewer than "
+                 "4 runs in all, their mean) of the per-seed, per-task success with percentile stratified-bootstrap "
+                 "intervals (rliable; runs resampled within each task, the tasks held fixed: they cover run-to-run "
+                 "variation on these tasks, not task variation; nominal 95\\%, which a bootstrap over few runs "
+                 "covers less often; the top-k's upward bias is inside the per-seed metric and no interval corrects "
+                 "it; n=1: one run, no interval)."
+                 + (" range a-b: too few runs for an interval (a bootstrap draw repeating every task's lowest run "
+                    "has a chance of 2.5\\% or more), so the bootstrap returns the range of the runs' means; no IQM "
+                    "interval then." if few else "") + " " + protocol, paper_delta=False)
     figure = intervals.improvement_figure(matrices, suite, out)
     if figure is None:
         print(f"{suite}: no pair of methods with 2 or more seeds each; probability-of-improvement figure skipped")
