@@ -76,6 +76,19 @@ class RunTimings:
     # CPU seconds of the run's processes (training and evaluation workers) this session; None in
     # records older than the field.
     cpu_seconds_this_session: float | None = None
+    # The run's training epochs and evaluations, wall and CPU seconds summed over every session that
+    # ran them (from the histories its checkpoints carry): a resumed run's whole cost, less its set-up
+    # and the work an interruption threw away. None where a history row predates the fields.
+    work_seconds: float | None = None
+    work_cpu_seconds: float | None = None
+
+    @staticmethod
+    def work_of(histories: list[list[dict[str, Any]]], key: str) -> float | None:
+        """The sum of `key` ("seconds" or "cpu_seconds") over the rows of the training and evaluation
+        histories; None when a row lacks it."""
+        rows = [row for history in histories for row in history]
+        values = [row.get(key) for row in rows]
+        return None if any(v is None for v in values) else float(sum(values))
 
 
 @dataclass

@@ -104,3 +104,25 @@ def test_a_row_of_older_code_does_not_narrow_the_tasks_the_current_rows_average(
     cells, means = summary_table(long)
     assert means.loc[tables.RowKey("H3DP", "ours", "cpu"), "Average (2)"] == pytest.approx(70.0)
     assert cells.loc[tables.RowKey("DP3", "ours", "cpu", "older code abc1234"), "Average (2)"] == "—"
+
+
+def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure():
+    from harness.report.write import _run_cost, cost_table
+    from harness.runs import RunTimings
+
+    class Record:
+        def __init__(self, timings, resumed):
+            self.timings, self.resumed_at_epochs = timings, [5] if resumed else []
+
+    whole = RunTimings(1800.0, 100, 0.0, True, 3000.0, work_seconds=1500.0, work_cpu_seconds=2900.0)
+    old_once = RunTimings(1200.0, 100, 0.0, True)  # older than the CPU and work fields, never resumed
+    assert _run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
+    assert _run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
+    assert all(np.isnan(v) for v in _run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
+    assert RunTimings.work_of([[{"seconds": 1.0}], [{"seconds": 2.0}]], "seconds") == 3.0
+    assert RunTimings.work_of([[{"seconds": 1.0}], [{"epoch": 0}]], "seconds") is None
+    runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **_run_cost(r)}
+                         for r in (Record(whole, True), Record(old_once, False), Record(old_once, True))])
+    row = by_label(cost_table(runs, "metaworld")).loc["DP [ours, cpu]"]
+    assert row.to_dict() == {"runs": "3", "wall (h)": "0.75 (2 of 3 runs measured)", "wall per run (min)": "22.5",
+                             "CPU (h)": "0.81 (1 of 3 runs measured)", "CPU per run (min)": "48.3"}

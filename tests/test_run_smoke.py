@@ -237,8 +237,18 @@ def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
     children = after.children_user + after.children_system - before.children_user - before.children_system
     total = children + after.user + after.system - before.user - before.system
     run = tmp_path / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0" / "run.json"
-    recorded = json.loads(run.read_text())["timings"]["cpu_seconds_this_session"]
+    timings = json.loads(run.read_text())["timings"]
+    recorded = timings["cpu_seconds_this_session"]
     assert children > 0 and children <= recorded <= total
+    # The work's cost, kept row by row in the histories (what a resumed run sums over its sessions):
+    # the evaluation rows carry their workers' CPU, start-up included, so the work's CPU is most of
+    # the session's, and never more; its wall time is within the session's.
+    evaluations = [json.loads(line) for line in (run.parent / "eval.jsonl").read_text().splitlines()]
+    epochs = [json.loads(line) for line in (run.parent / "train.jsonl").read_text().splitlines()]
+    assert all(row["seconds"] > 0 and row["cpu_seconds"] > 0 for row in evaluations + epochs)
+    assert timings["work_cpu_seconds"] == pytest.approx(sum(r["cpu_seconds"] for r in evaluations + epochs))
+    assert 0.9 * children < timings["work_cpu_seconds"] <= recorded
+    assert 0 < timings["work_seconds"] <= timings["seconds_this_session"]
 
 
 def test_sigterm_marks_the_run_interrupted_and_leaves_no_worker_processes(smoke_run, tmp_path):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -31,9 +32,14 @@ from harness.suites.rollout import EpisodeInProgress, run_episode
 class EvalResult:
     success_rate: float
     episodes: list[dict[str, Any]] = field(default_factory=list)
+    # What the evaluation cost: its wall seconds, and the CPU seconds of this process and of its
+    # workers since their last evaluation (a new worker's start-up included).
+    seconds: float | None = None
+    cpu_seconds: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"success_rate": self.success_rate, "episodes": self.episodes}
+        return {"success_rate": self.success_rate, "episodes": self.episodes, "seconds": self.seconds,
+                "cpu_seconds": self.cpu_seconds}
 
 
 # Worker-process state: env and policy are built once per process and reused.
@@ -109,7 +115,6 @@ def _run_episodes(envs: list, policy, config: RunConfig, seeds: list[int], video
     several envs, in lockstep groups of len(envs) (`_run_lockstep`)."""
     if len(envs) > 1 and not execution.asynchronous:
         return _run_lockstep(envs, policy, config, seeds, video_dir, videos, device)
-    import time
 
     actor = ChunkActor(policy, config.horizons, execution, device)
     results = []
@@ -135,7 +140,6 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
     function of the weights, its seed and the evaluation's grouping (`eval.workers`, `eval.batch`),
     all fixed by the config. (Batching alone already ties an episode to its batch-mates: it changes
     floating-point rounding, ~1e-6 in an action, which a closed loop amplifies.)"""
-    import time
 
     results = []
     for first in range(0, len(seeds), len(envs)):
@@ -177,7 +181,9 @@ def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weight
     else:
         _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
     envs = _grow(_worker["envs"], min(config.eval.batch, len(seeds)), config, suite, task, _worker["policy"])
-    return _run_episodes(envs, _worker["policy"], config, seeds, video_dir, videos, execution, device)
+    episodes = _run_episodes(envs, _worker["policy"], config, seeds, video_dir, videos, execution, device)
+    # The worker's CPU seconds since it started; the evaluator counts what is new since its last report.
+    return {"episodes": episodes, "pid": os.getpid(), "cpu_seconds": time.process_time()}
 
 
 class Evaluator:
@@ -197,6 +203,7 @@ class Evaluator:
         self.workers = max(1, config.eval.workers)
         self._pool: ProcessPoolExecutor | None = None
         self._local_envs: list = []  # the in-process path's envs (one worker)
+        self._worker_cpu_seconds: dict[int, float] = {}  # per worker pid, its CPU seconds at its last report
 
     def seeds(self, episodes: int) -> list[int]:
         return [seeding.eval_episode_seed(self.seed, i) for i in range(episodes)]
@@ -212,6 +219,7 @@ class Evaluator:
         video = str(video_dir) if video_dir else None
         was_training = policy.training
         policy.eval()
+        started, cpu_started, worker_cpu = time.perf_counter(), time.process_time(), 0.0
         try:
             if self.workers == 1:
                 envs = _grow(self._local_envs, min(self.config.eval.batch, len(seeds)), self.config, self.suite,
@@ -231,17 +239,23 @@ class Evaluator:
                                              str(weights), share, video if i == 0 else None, videos, self.execution,
                                              self.device)
                            for i, share in enumerate(shares)]
-                by_seed = {r["seed"]: r for f in futures for r in f.result()}
+                reports = [f.result() for f in futures]
+                for report in reports:
+                    worker_cpu += report["cpu_seconds"] - self._worker_cpu_seconds.get(report["pid"], 0.0)
+                    self._worker_cpu_seconds[report["pid"]] = report["cpu_seconds"]
+                by_seed = {r["seed"]: r for report in reports for r in report["episodes"]}
                 results = [by_seed[s] for s in seeds]
         finally:
             policy.train(was_training)
         rate = float(np.mean([r["success"] for r in results]))
-        return EvalResult(rate, results)
+        return EvalResult(rate, results, time.perf_counter() - started,
+                          time.process_time() - cpu_started + worker_cpu)
 
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
             self._pool = None
+            self._worker_cpu_seconds = {}  # a later pool's workers may reuse these pids
         for env in self._local_envs:
             env.close()
         self._local_envs = []

@@ -213,8 +213,10 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.status, record.finished = "complete", now()
         record.parameters = sum(p.numel() for p in policy.parameters())
         evaluator.close()  # its workers, once reaped, count in this run's CPU time
+        histories = [state.train_history, state.eval_history]
         record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory,
-                                    _cpu_seconds() - cpu_started)
+                                    _cpu_seconds() - cpu_started, RunTimings.work_of(histories, "seconds"),
+                                    RunTimings.work_of(histories, "cpu_seconds"))
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:

@@ -43,6 +43,9 @@ ACROSS_SEEDS = ("mean $\\pm$ population std (ddof 0) over {seeds} seed(s), (n=N)
 NOTES = ("rows marked (paper) are the paper's numbers; a row marked (older code SHA) ran on a commit whose policy "
          "source files differ from the current ones (SHA +n: its runs, in any suite, ran at SHA and n later commits "
          "with the same policy files); --- = no run.")
+COST_NOTE = ("\nPer run: its training epochs and evaluations summed over every session that ran them (set-up "
+             "and work lost to an interruption left out); for a record older than those fields, its one session "
+             "if it never resumed. CPU: the run's process and its evaluation workers.\n")
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -161,7 +164,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "current_code": not origin.status, "started": record.started,
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
-                     "path": str(path)})
+                     **_run_cost(record), "path": str(path)})
     frame = pd.DataFrame(rows)
     if frame.empty:
         return frame
@@ -177,6 +180,35 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     frame["note"] = [join_notes(provenance, _code_note(status, sha, version)) for provenance, status, sha, version
                      in zip(frame.provenance_note, frame.code_status, commits, frame.code_version, strict=True)]
     return frame
+
+
+def _run_cost(record) -> dict[str, float]:
+    """A run's wall and CPU seconds over all its sessions: its recorded work (training and
+    evaluations), else, for a run that never resumed, its one session's; NaN where neither is known."""
+    timings, resumed = record.timings, bool(record.resumed_at_epochs)
+    if timings is None:
+        return {"wall_seconds": np.nan, "cpu_seconds": np.nan}
+    one_session = {"wall_seconds": timings.seconds_this_session, "cpu_seconds": timings.cpu_seconds_this_session}
+    return {key: np.nan if value is None else value for key, value in {
+        "wall_seconds": timings.work_seconds if timings.work_seconds is not None
+        else None if resumed else one_session["wall_seconds"],
+        "cpu_seconds": timings.work_cpu_seconds if timings.work_cpu_seconds is not None
+        else None if resumed else one_session["cpu_seconds"]}.items()}
+
+
+def cost_table(runs: pd.DataFrame, suite: str) -> pd.DataFrame:
+    """What each of our rows cost on `suite`: its runs, their total wall and CPU hours, and the mean
+    per run; a total over fewer runs than the row has says how many it counts."""
+    rows = {}
+    for key, group in runs[runs.suite == suite].groupby(["policy", "budget", "note"], sort=False):
+        cells = {"runs": str(len(group))}
+        for column, name in (("wall_seconds", "wall"), ("cpu_seconds", "CPU")):
+            known = group[column].dropna()
+            counted = "" if len(known) == len(group) else f" ({len(known)} of {len(group)} runs measured)"
+            cells[f"{name} (h)"] = f"{known.sum() / 3600:.2f}{counted}" if len(known) else "—"
+            cells[f"{name} per run (min)"] = f"{known.mean() / 60:.1f}" if len(known) else "—"
+        rows[method_key(*key)] = cells
+    return pd.DataFrame.from_dict({k: rows[k] for k in ordered(rows)}, orient="index")
 
 
 def _latest_of_repeated_seeds(frame: pd.DataFrame) -> pd.DataFrame:
@@ -487,6 +519,9 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
             writer.table(f"per_task_{suite}", cells, means, f"Success per task on {suite} (the appendix's "
                          "per-task table). " + protocol)
             written.append(learning_curves(runs, suite, out))
+            # Not a paper table: what the runs behind it cost (Markdown only).
+            write_text_atomic(out / f"cost_{suite}.md", to_markdown(labelled(cost_table(runs, suite))) + COST_NOTE)
+            written.append(out / f"cost_{suite}.md")
     if ci:
         for suite in suites:
             written += _write_intervals(writer, runs, suite, out, f"{per_seed}; {NOTES}", older_code)

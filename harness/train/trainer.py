@@ -274,11 +274,13 @@ class Trainer:
                 if self._phase_of(epoch) != self.phase_index:
                     self._start_phase(self._phase_of(epoch))
                     bar.write(f"epoch {epoch}: phase {self.phases[self.phase_index].name}")
-                started = time.perf_counter()
+                started, cpu_started = time.perf_counter(), time.process_time()
                 metrics = self._train_epoch(bar)
+                # seconds and cpu_seconds (this process's, DataLoader workers aside): the epoch's cost,
+                # kept with the history through every resume, as the evaluations' own.
                 row = {"epoch": epoch, "step": self.state.step, "phase": self.phases[self.phase_index].name,
-                       "lr": self.scheduler.get_last_lr()[0],
-                       "seconds": time.perf_counter() - started, **metrics}
+                       "lr": self.scheduler.get_last_lr()[0], "seconds": time.perf_counter() - started,
+                       "cpu_seconds": time.process_time() - cpu_started, **metrics}
                 self.state.train_history.append(row)
                 self.logger.log({f"train/{key}": value for key, value in row.items()}, self.state.step)
                 self.state.epoch = epoch
