@@ -635,12 +635,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--all", action="store_true", help="every table (the default)")
     p.add_argument("--compare-paper", action="store_true", help="add a column: ours minus the paper's")
     p.add_argument("--ci", action="store_true",
-                   help="intervals on our rows (rliable's percentile stratified bootstrap, nominal 95%%; the "
-                        "runs' range where too few runs give no interval), an intervals_<suite> table (mean, IQM) "
+                   help="an intervals_<suite> table: our methods' mean and IQM with rliable's percentile "
+                        "stratified-bootstrap intervals (nominal 95%%; 'range' where too few runs give no bound), "
                         "and a probability-of-improvement figure; needs the `stats` extra")
     p.add_argument("--older-code", action="store_true",
                    help="with --ci: rows of older policy code enter the intervals and the figure too, under "
-                        "their own labels (by default only the current code's do)")
+                        "their own labels (by default only the current code's do, except in a suite without any "
+                        "run of the current code, where every row does)")
     p.set_defaults(func=cmd_report)
     return parser
 

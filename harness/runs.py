@@ -3,8 +3,9 @@
     <root>/<suite>/<task>/<policy>/<budget>/seed_<k>/
         run.json             the RunRecord: identity, resolved config and hash, dataset, provenance,
                              evaluation history, metrics, timings, status (running | complete | failed | interrupted)
-        eval.jsonl           one line per evaluation during training (epoch, success rate, episodes)
-        train.jsonl          one line per epoch (loss, lr, seconds)
+        eval.jsonl           one line per evaluation during training (epoch, success rate, episodes,
+                             seconds, cpu_seconds)
+        train.jsonl          one line per epoch (loss, lr, seconds, cpu_seconds)
         checkpoints/latest.pt   resumable training state
         checkpoints/policy.pt   the final (EMA) weights that evaluation and analysis load
         eval_weights.pt      weights handed to evaluation worker processes

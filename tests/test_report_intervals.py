@@ -90,8 +90,8 @@ def test_runs_pair_up_by_count_not_by_seed_number_and_every_run_left_out_is_name
     runs.loc[runs.task == "b", "seed"] = 7  # seed 7 on b, seeds 0-2 on a
     scores = intervals.score_matrices(runs, _method_of)
     assert scores.matrices[method_key("dp", "cpu")].tolist() == [[0.3, 0.6]]
-    assert scores.left_out == ["DP [ours, cpu]: seed 1 on a (1 run(s) on each of its other tasks)",
-                               "DP [ours, cpu]: seed 2 on a (1 run(s) on each of its other tasks)"]
+    assert scores.left_out == ["DP [ours, cpu]: seed 1 on a (as many runs as on its fewest task, b: 1)",
+                               "DP [ours, cpu]: seed 2 on a (as many runs as on its fewest task, b: 1)"]
     lacking = intervals.score_matrices(runs, _method_of, tasks=["a", "z"])
     assert not lacking.matrices and lacking.left_out == ["DP [ours, cpu]: no run on z"]
 
@@ -106,8 +106,24 @@ def test_three_seeds_on_one_task_show_their_range_not_a_95_percent_interval():
     for enough in (_runs({"h3dp": {"a": [46, 35, 39, 44]}}), _runs({"h3dp": {"a": [46, 35, 39], "b": [1, 2, 3]}})):
         cell = intervals.aggregate_table(*_matrices_and_tasks(enough))[0].loc[method_key("h3dp", "cpu"), "mean"]
         assert "[" in cell and "range" not in cell
-    assert [intervals.too_few_for_an_interval(np.zeros(shape)) for shape in ((3, 1), (2, 2), (4, 1), (2, 3), (3, 2))] \
-        == [True, True, False, False, False]
+    untied = [np.arange(n * m, dtype=float).reshape(n, m) for n, m in ((3, 1), (2, 2), (4, 1), (2, 3), (3, 2))]
+    assert [intervals.too_few_for_an_interval(x) for x in untied] == [True, True, False, False, False]
+
+
+def test_a_bound_at_a_tied_extreme_is_marked_and_checks_against_rliable():
+    """Ties at a task's lowest make a draw of only the lowest runs likelier: 4 runs [0, 0, 50, 100]
+    put the lower bound at 0 (a draw of four zeros has a chance of (2/4)^4 = 6%)."""
+    tied = _runs({"dp": {"a": [0, 0, 50, 100]}})
+    matrices, tasks = _matrices_and_tasks(tied)
+    scores = matrices[method_key("dp", "cpu")]
+    assert intervals.bounds_at_the_extremes(scores) == (True, False)
+    _, interval = intervals._estimate(scores, intervals._rliable()[1].aggregate_mean)
+    assert interval.ravel()[0] == 0.0 < interval.ravel()[1] < 1.0  # rliable's own bound is the floor
+    cells, _ = intervals.aggregate_table(matrices, tasks)
+    assert cells.loc[method_key("dp", "cpu"), "mean"].endswith("]†") and cells.loc[method_key("dp", "cpu"), "IQM"] \
+        == "25.0"
+    solved = _matrices_and_tasks(_runs({"dp3": {"a": [100, 100, 100, 100, 100]}}))
+    assert intervals.aggregate_table(*solved)[0].iloc[0]["mean"] == "100.0 (range 100.0-100.0)"
 
 
 def _matrices_and_tasks(runs: pd.DataFrame):
@@ -278,8 +294,8 @@ def test_the_current_codes_tasks_pick_the_intervals_and_every_row_or_run_left_ou
                  "--table", "per_task"]) == 0
     out = capsys.readouterr().out
     assert f"note: {unfinished} is left out: status 'running'" in out
-    assert "metaworld intervals: left out DP [ours, cpu]: seed 1 on button-press-topdown (1 run(s) on each of its " \
-           "other tasks)" in out
+    assert "metaworld intervals: left out DP [ours, cpu]: seed 1 on button-press-topdown (as many runs as on its " \
+           "fewest task, drawer-open: 1)" in out
     assert "metaworld intervals: left out DP3 (older code " in out and "[ours, cpu]: no run on drawer-open" in out
     table = (tmp_path / "a" / "intervals_metaworld.md").read_text()
     assert "| DP [ours, cpu] |" in table and "1 x 2" in table and "DP3" not in table
@@ -289,6 +305,34 @@ def test_the_current_codes_tasks_pick_the_intervals_and_every_row_or_run_left_ou
     assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "b"), "--ci",
                  "--table", "per_task"]) == 0
     assert "metaworld intervals: left out DP3 (older code " in capsys.readouterr().out
+    shutil.rmtree(runs / "drawer-open")  # DP alone now lacks no task; add one only DP3 (current here) ran
+    shutil.copytree(source / "drawer-open" / "dp3" / "cpu" / "seed_0", runs / "drawer-open" / "dp3" / "cpu" / "seed_0")
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "c"), "--ci",
+                 "--table", "per_task"]) == 0
+    assert "metaworld intervals: left out task drawer-open: no run of DP [ours, cpu]" in capsys.readouterr().out
+
+
+def test_a_seed_recorded_with_and_without_its_policy_hash_counts_once(tmp_path, capsys):
+    """A record older than the policy-hash field is compared through git; when that says it is today's
+    code, it carries today's hash, so a rerun of its seed that records the hash repeats it."""
+    import json
+
+    from harness.jobs.runner import policy_source_hash
+    from harness.report.write import aggregate, load_runs
+    from harness.runs import read_record
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu" / "seed_0"
+    if read_record(source / "run.json").policy_source_hash is not None:
+        pytest.skip("the committed DP seed 0 records its policy hash")
+    shutil.copytree(source, tmp_path / "a" / "seed_0")
+    rerun = tmp_path / "b" / "seed_0"
+    shutil.copytree(source, rerun)
+    record = json.loads((rerun / "run.json").read_text())
+    record.update(policy_source_hash=policy_source_hash("dp"), started="2999-01-01T00:00:00+00:00")
+    (rerun / "run.json").write_text(json.dumps(record))
+    runs = load_runs(tmp_path)
+    assert "repeats seed 0 of dp" in capsys.readouterr().out
+    assert aggregate(runs).n_seeds.tolist() == [1]
 
 
 def test_two_dirty_trees_at_one_commit_are_two_rows(tmp_path):

@@ -111,14 +111,17 @@ def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure(
     from harness.runs import RunTimings
 
     class Record:
-        def __init__(self, timings, resumed):
+        def __init__(self, timings, resumed, finished="2026-12-18T10:20:00+00:00"):
             self.timings, self.resumed_at_epochs = timings, [5] if resumed else []
+            self.started, self.finished = "2026-12-18T10:00:00+00:00", finished
 
     whole = RunTimings(1800.0, 100, 0.0, True, 3000.0, work_seconds=1500.0, work_cpu_seconds=2900.0)
     old_once = RunTimings(1200.0, 100, 0.0, True)  # older than the CPU and work fields, never resumed
     assert _run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
     assert _run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
     assert all(np.isnan(v) for v in _run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
+    # A record from before `resumed_at_epochs` names no resume: its start and finish tell.
+    assert np.isnan(_run_cost(Record(old_once, resumed=False, finished="2026-12-19T10:00:00+00:00"))["wall_seconds"])
     assert RunTimings.work_of([[{"seconds": 1.0}], [{"seconds": 2.0}]], "seconds") == 3.0
     assert RunTimings.work_of([[{"seconds": 1.0}], [{"epoch": 0}]], "seconds") is None
     runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **_run_cost(r)}

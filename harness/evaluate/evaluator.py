@@ -140,7 +140,6 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
     function of the weights, its seed and the evaluation's grouping (`eval.workers`, `eval.batch`),
     all fixed by the config. (Batching alone already ties an episode to its batch-mates: it changes
     floating-point rounding, ~1e-6 in an action, which a closed loop amplifies.)"""
-
     results = []
     for first in range(0, len(seeds), len(envs)):
         group = seeds[first:first + len(envs)]

@@ -11,10 +11,12 @@ variation on these tasks, not task variation; the episode noise inside each eval
 per-seed metric, and so is the upward bias of a top-k over evaluations, which no interval corrects.
 The paper's rows are printed numbers without their runs: they get no interval. One run: "n=1".
 
-The 95% is nominal: a percentile bootstrap over a few runs covers less. With very few runs it is not
-an interval at all: when a draw that repeats the lowest run of every task has a chance of 2.5% or
-more (n runs on m tasks: (1/n)^(n m) >= 0.025, i.e. 3 runs on one task, 2 runs on one or two), the
-percentile "interval" of the mean is the range of the runs' means. Those cells say "range", not [ ].
+The 95% is nominal: a percentile bootstrap over a few runs covers less. With very few runs a bound is
+no bound at all: when a draw that repeats the lowest runs of every task has a chance of 2.5% or more
+(untied, n runs on m tasks: (1/n)^(n m) >= 0.025, i.e. 3 runs on one task, 2 runs on one or two;
+ties at a task's lowest make it likelier), the lower bound is the lowest mean a draw can take, the
+mean of each task's lowest run; likewise the upper. Such a cell says "range a-b" when both bounds
+are at those extremes, and marks "[a, b]†" when one is.
 """
 
 from __future__ import annotations
@@ -89,33 +91,47 @@ def score_matrices(runs: pd.DataFrame, method_of, tasks: list[str] | None = None
     matrices, left_out = {}, []
     for method, group in by_method.items():
         repeated = group[group.duplicated(["task", "seed"])]
-        if not repeated.empty:  # the report keeps one run per seed and row before it gets here
+        if not repeated.empty:  # load_runs keeps one run per seed and row
             raise HarnessError(f"{method.label()}: seed {repeated.seed.iloc[0]} on {repeated.task.iloc[0]} twice")
         missing = [t for t in tasks if t not in set(group.task)]
         if missing or not tasks:
             left_out.append(f"{method.label()}: no run on {', '.join(missing) or 'a task all methods share'}")
             continue
         per_task = {t: group[group.task == t].sort_values("seed") for t in tasks}
-        runs_each = min(len(g) for g in per_task.values())
+        fewest = min(per_task, key=lambda t: len(per_task[t]))
+        runs_each = len(per_task[fewest])
         for task, g in per_task.items():
-            left_out += [f"{method.label()}: seed {seed} on {task} ({runs_each} run(s) on each of its other tasks)"
-                         for seed in g.seed.iloc[runs_each:]]
+            left_out += [f"{method.label()}: seed {seed} on {task} (as many runs as on its fewest task, "
+                         f"{fewest}: {runs_each})" for seed in g.seed.iloc[runs_each:]]
         matrices[method] = np.stack([g.success.to_numpy(dtype=np.float64)[:runs_each] / 100
                                      for g in per_task.values()], axis=1)
     return ScoreMatrices({m: matrices[m] for m in ordered(matrices)}, list(tasks), left_out)
 
 
+def bounds_at_the_extremes(scores: np.ndarray) -> tuple[bool, bool]:
+    """Whether a percentile bootstrap's lower (upper) bound of the mean of these (run x task) scores is
+    the lowest (highest) mean a draw can take: a draw repeating the lowest runs of every task has a
+    chance of prod over tasks of (k/n)^n, k the runs tied at that task's lowest, and at 2.5% or more
+    the bound lands on it (likewise the highest)."""
+    n = scores.shape[0]
+    tail = (1 - CONFIDENCE) / 2
+
+    def chance(extreme) -> float:
+        return float(np.prod([(np.sum(column == extreme(column)) / n) ** n for column in scores.T]))
+
+    return chance(np.min) >= tail, chance(np.max) >= tail
+
+
 def too_few_for_an_interval(scores: np.ndarray) -> bool:
-    """Whether a percentile bootstrap of these (run x task) scores returns the range of the runs'
-    means rather than an interval: a draw repeating the lowest run of every task has a chance of
-    (1/n)^(n m), at least the 2.5% below the interval's bottom."""
-    n, m = scores.shape
-    return n > 1 and (1 / n) ** (n * m) >= (1 - CONFIDENCE) / 2
+    """Whether either bootstrap bound of these scores' mean is no bound (`bounds_at_the_extremes`)."""
+    return scores.shape[0] > 1 and any(bounds_at_the_extremes(scores))
 
 
 def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Mean and IQM over (run, task) scores with stratified-bootstrap intervals: (cells, means). Too
-    few runs for an interval: the mean shows the range of the runs' means, the IQM its value alone."""
+    """Mean and IQM over (run, task) scores with stratified-bootstrap intervals: (cells, means). Where
+    both bounds of the mean sit at the extremes a draw can take, the cell says "range" (from the mean of
+    each task's lowest run to the mean of each task's highest); where one does, "†"; the IQM then
+    shows its value alone."""
     _, metrics = _rliable()
 
     def aggregates(x: np.ndarray) -> np.ndarray:
@@ -126,11 +142,14 @@ def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tup
         point, interval = _estimate(scores, aggregates)
         (mean, iqm), (low, high) = 100 * point, 100 * interval
         runs = scores.shape[0]
+        at_low, at_high = bounds_at_the_extremes(scores)
         if runs == 1:
             spread = [" (n=1)", " (n=1)"]
-        elif too_few_for_an_interval(scores):
+        elif at_low and at_high:
             lowest, highest = 100 * scores.min(axis=0).mean(), 100 * scores.max(axis=0).mean()
             spread = [f" (range {lowest:.1f}-{highest:.1f})", ""]
+        elif at_low or at_high:
+            spread = [f" [{low[0]:.1f}, {high[0]:.1f}]†", ""]
         else:
             spread = [f" [{lo:.1f}, {hi:.1f}]" for lo, hi in zip(low, high, strict=True)]
         cells[method] = {"mean": f"{mean:.1f}{spread[0]}", "IQM": f"{iqm:.1f}{spread[1]}",
@@ -167,7 +186,7 @@ def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path
     ax.set_xlim(-0.03, 1.03)
     few = any(too_few_for_an_interval(matrices[m]) for pair in pairs for m in pair)
     ax.set_xlabel("P(X > Y) + P(X = Y)/2: a run of X against a run of Y on a task (ties count half); "
-                  + ("too few runs: the percentile bootstrap gives no 95% interval" if few
+                  + ("too few runs for a 95% interval: the brackets are percentiles of a coarse bootstrap" if few
                      else "nominal 95% percentile-bootstrap interval"), fontsize=8)
     ax.invert_yaxis()
     runs = ", ".join(sorted({f"{matrices[m].shape[0]} runs x {matrices[m].shape[1]} task(s)"

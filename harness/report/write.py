@@ -8,6 +8,8 @@ Writes into --out:
                                (per_task_<suite> for the per-task table)
   tables.tex, tables.md        a standalone LaTeX document inputting every table written; all Markdown
   learning_curves_<suite>.png  success vs epoch, mean ± std over seeds, per task and policy
+  cost_<suite>.md              (with per_task) each row's runs and their wall and CPU hours
+  intervals_<suite>.{tex,md}, probability_of_improvement_<suite>.png   (--ci) rliable's intervals
 Success is in percent; per seed it is the top-k metric of Section 4.1.1 (see harness.evaluate.metrics).
 Inputs besides the runs: `expert_success_<suite>.csv` (from `harness expert-success`) in the runs
 root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench inference`).
@@ -16,6 +18,7 @@ root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -42,10 +45,15 @@ ACROSS_SEEDS = ("mean $\\pm$ population std (ddof 0) over {seeds} seed(s), (n=N)
                 "than others")
 NOTES = ("rows marked (paper) are the paper's numbers; a row marked (older code SHA) ran on a commit whose policy "
          "source files differ from the current ones (SHA +n: its runs, in any suite, ran at SHA and n later commits "
-         "with the same policy files); --- = no run.")
-COST_NOTE = ("\nPer run: its training epochs and evaluations summed over every session that ran them (set-up "
-             "and work lost to an interruption left out); for a record older than those fields, its one session "
-             "if it never resumed. CPU: the run's process and its evaluation workers.\n")
+         "with the same policy files), (uncommitted code SHA, policy files H) on a dirty tree whose policy files "
+         "hash to H; --- = no run.")
+COST_NOTE = ("\nFinished runs, one per seed (failed, interrupted and repeated runs are not counted). Per run: its "
+             "training epochs and evaluations summed over every session that ran them (set-up and work lost to an "
+             "interruption left out); for a record older than those fields, its one session, set-up included, if "
+             "it ran in one. CPU: the run's process and its evaluation workers.\n")
+# A run's record is stamped `started` just before its timer starts: a one-session run's start and
+# finish lie no further apart than its session's seconds and this.
+ONE_SESSION_SLACK_SECONDS = 60
 POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
 
 
@@ -100,8 +108,8 @@ def code_origin(record) -> CodeOrigin:
         status = "uncommitted" if record.code_sha.endswith("-dirty") else "older"
     else:
         status = provenance.code_status(record.code_sha, files)
-        if status == "current":
-            return CodeOrigin("", "", sha)
+        if status == "current":  # today's hash, as a record holding it would: one seed, one version
+            return CodeOrigin("", provenance.source_hash(files), sha)
         version = (provenance.source_hash_at(record.code_sha, files) if status == "older" else None)
     return CodeOrigin(status, version or f"commit {record.code_sha}", sha)
 
@@ -109,7 +117,8 @@ def code_origin(record) -> CodeOrigin:
 def code_note(record) -> str:
     """Beside a run trained by other code than this checkout's: `older code <sha>` when its policy's
     source files differ from today's, `uncommitted code <sha>` when they differ and it ran on a dirty
-    tree, `code <sha> unknown here` when that cannot be told."""
+    tree (`, policy files <hash>`: two dirty trees at one commit are two codes), `code <sha> unknown
+    here` when that cannot be told."""
     origin = code_origin(record)
     return _code_note(origin.status, origin.sha, origin.version)
 
@@ -183,17 +192,22 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
 
 
 def _run_cost(record) -> dict[str, float]:
-    """A run's wall and CPU seconds over all its sessions: its recorded work (training and
-    evaluations), else, for a run that never resumed, its one session's; NaN where neither is known."""
-    timings, resumed = record.timings, bool(record.resumed_at_epochs)
+    """A finished run's wall and CPU seconds over all its sessions: its recorded work (training and
+    evaluations), else, for a record older than that field that ran in one session, that session's
+    (set-up included); NaN where neither is known. One session: no resume recorded, and its start
+    and finish no further apart than that session's time and some set-up (records from before
+    `resumed_at_epochs` name no resume)."""
+    timings = record.timings
     if timings is None:
         return {"wall_seconds": np.nan, "cpu_seconds": np.nan}
-    one_session = {"wall_seconds": timings.seconds_this_session, "cpu_seconds": timings.cpu_seconds_this_session}
-    return {key: np.nan if value is None else value for key, value in {
-        "wall_seconds": timings.work_seconds if timings.work_seconds is not None
-        else None if resumed else one_session["wall_seconds"],
-        "cpu_seconds": timings.work_cpu_seconds if timings.work_cpu_seconds is not None
-        else None if resumed else one_session["cpu_seconds"]}.items()}
+    span = (datetime.fromisoformat(record.finished) - datetime.fromisoformat(record.started)).total_seconds()
+    one_session = not record.resumed_at_epochs and span <= timings.seconds_this_session + ONE_SESSION_SLACK_SECONDS
+    cost = {}
+    for key, work, session in (("wall_seconds", timings.work_seconds, timings.seconds_this_session),
+                               ("cpu_seconds", timings.work_cpu_seconds, timings.cpu_seconds_this_session)):
+        value = work if work is not None else session if one_session else None
+        cost[key] = np.nan if value is None else value
+    return cost
 
 
 def cost_table(runs: pd.DataFrame, suite: str) -> pd.DataFrame:
@@ -205,7 +219,7 @@ def cost_table(runs: pd.DataFrame, suite: str) -> pd.DataFrame:
         for column, name in (("wall_seconds", "wall"), ("cpu_seconds", "CPU")):
             known = group[column].dropna()
             counted = "" if len(known) == len(group) else f" ({len(known)} of {len(group)} runs measured)"
-            cells[f"{name} (h)"] = f"{known.sum() / 3600:.2f}{counted}" if len(known) else "—"
+            cells[f"{name} (h)"] = (f"{known.sum() / 3600:.2f}" if len(known) else "—") + counted
             cells[f"{name} per run (min)"] = f"{known.mean() / 60:.1f}" if len(known) else "—"
         rows[method_key(*key)] = cells
     return pd.DataFrame.from_dict({k: rows[k] for k in ordered(rows)}, orient="index")
@@ -276,7 +290,7 @@ def _styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label:
     if len(cells.columns) > 6:  # wide tables shrink to the line width instead of running off the page
         latex = latex.replace("\\begin{tabular}", "\\resizebox{\\linewidth}{!}{\\begin{tabular}").replace(
             "\\end{tabular}", "\\end{tabular}}")
-    return latex.replace("±", r"$\pm$").replace("—", "---").replace("Δ", r"$\Delta$")
+    return latex.replace("±", r"$\pm$").replace("—", "---").replace("Δ", r"$\Delta$").replace("†", r"\dag{}")
 
 
 def labelled(table: pd.DataFrame) -> pd.DataFrame:
@@ -423,7 +437,7 @@ def _expert_csvs(runs_root: Path) -> dict[str, pd.DataFrame]:
 
 def _plain(caption: str) -> str:
     """A LaTeX caption as Markdown text."""
-    caption = caption.replace("$\\pm$", "±").replace("---", "—")
+    caption = caption.replace("$\\pm$", "±").replace("---", "—").replace("\\dag", "†")
     for char in "&%$#_{}":
         caption = caption.replace("\\" + char, char)
     return caption.replace("\\textasciitilde{}", "~").replace("\\textasciicircum{}", "^")
@@ -511,7 +525,8 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
                      "tasks that have runs; Average $\\pm$ std is Table 1's aggregation, the mean of the group "
                      "means $\\pm$ their sample std (ddof 1) across groups, over the tasks all our methods were "
                      "run on (--- for a row without all of them; no std with one group); the capitalised columns "
-                     "are the paper's Table 1 as printed (all its tasks). " + protocol)
+                     "are the paper's Table 1 as printed (all its tasks). "
+                     f"{per_seed}, per task the mean over {seeds} seed(s); {NOTES}" + not_run_here(suites))
         print(to_markdown(labelled(console_view(cells, means))))
     if "per_task" in names:
         for suite in suites:
@@ -563,10 +578,13 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
     """`--ci`: the suite's aggregate table with intervals (methods, not ablation variants, over the
     tasks they all ran) and its probability-of-improvement figure. The tasks are those the current
     code's methods share; with `older_code`, rows of older code enter when they have runs on all of
-    them. Every row or run left out is named."""
+    them. Every row, run and task left out is named."""
     from harness.budgets import variants
 
     methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
+    if methods.empty:
+        print(f"{suite}: only ablation variants, no methods; intervals table skipped")
+        return []
     current = current_code_rows(methods)
     if not older_code:
         older = methods[~methods.index.isin(current.index)]
@@ -574,8 +592,15 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
             print(f"{suite} intervals: left out {_method_of(key).label()}: not the current code "
                   "(--older-code lets it in)")
         methods = current
-    shared = intervals.score_matrices(current, _method_of).tasks
-    scores = intervals.score_matrices(methods, _method_of, shared)
+    scores = intervals.score_matrices(current, _method_of)
+    if older_code:
+        scores = intervals.score_matrices(methods, _method_of, scores.tasks)
+    ran = {task: {_method_of(key).label() for key in zip(g.policy, g.budget, g.note, strict=True)}
+           for task, g in current.groupby("task")}
+    everyone = set().union(*ran.values())
+    for task in sorted(set(methods.task) - set(scores.tasks)):
+        lacking = ", ".join(sorted(everyone - ran.get(task, set())))
+        print(f"{suite} intervals: left out task {task}: no run of {lacking}")
     for line in scores.left_out:
         print(f"{suite} intervals: left out {line}")
     if not scores.matrices:
@@ -593,9 +618,11 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
                  "variation on these tasks, not task variation; nominal 95\\%, which a bootstrap over few runs "
                  "covers less often; the top-k's upward bias is inside the per-seed metric and no interval corrects "
                  "it; n=1: one run, no interval)."
-                 + (" range a-b: too few runs for an interval (a bootstrap draw repeating every task's lowest run "
-                    "has a chance of 2.5\\% or more), so the bootstrap returns the range of the runs' means; no IQM "
-                    "interval then." if few else "") + " " + protocol, paper_delta=False)
+                 + (" Too few runs for a bound: where 2.5\\% or more of the bootstrap draws repeat every task's "
+                    "lowest (highest) runs, the bound is that draw's mean, the lowest (highest) a draw can take. "
+                    "range a-b: both bounds are, from the mean of each task's lowest run to the mean of each task's "
+                    "highest; [a, b]\\dag: one is; no IQM interval then." if few else "")
+                 + " " + protocol, paper_delta=False)
     figure = intervals.improvement_figure(matrices, suite, out)
     if figure is None:
         print(f"{suite}: no pair of methods with 2 or more seeds each; probability-of-improvement figure skipped")
