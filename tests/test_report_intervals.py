@@ -62,7 +62,7 @@ def test_intervals_are_reproducible_and_leave_the_callers_generator_alone(tmp_pa
     assert np.random.rand() == expected_draw
     second = intervals.aggregate_table(scores.matrices, scores.tasks)[0]
     pd.testing.assert_frame_equal(first, second)
-    path = intervals.improvement_figure(scores.matrices, "metaworld", tmp_path)
+    path = intervals.improvement_figure(scores.matrices, "metaworld", tmp_path / "figure.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -72,7 +72,7 @@ def test_one_seed_gets_no_interval_and_no_improvement_figure(tmp_path):
     matrices = scores.matrices
     cells, _ = intervals.aggregate_table(matrices, scores.tasks)
     assert cells.loc[method_key("dp", "cpu"), "mean"] == "35.0 (n=1)"
-    assert intervals.improvement_figure(matrices, "metaworld", tmp_path) is None
+    assert intervals.improvement_figure(matrices, "metaworld", tmp_path / "figure.png") is None
 
 
 def test_only_tasks_every_method_has_enter_the_aggregate():
@@ -353,3 +353,30 @@ def test_two_dirty_trees_at_one_commit_are_two_rows(tmp_path):
     assert sorted(rows.note) == ["uncommitted code 1234567, policy files aaaaaaaa",
                                  "uncommitted code 1234567, policy files bbbbbbbb"]
     assert rows.n_seeds.tolist() == [1, 1]
+
+
+def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(tmp_path, capsys):
+    """--ci: our methods' table leaves variants out; a second table and figure put each variant beside
+    the method it varies, so "which component counts" gets the same statistics."""
+    import json
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown"
+    runs = tmp_path / "runs" / "metaworld" / "button-press-topdown"
+    for policy, seed, as_policy in [("h3dp", 0, "h3dp"), ("h3dp", 1, "h3dp"), ("h3dp", 2, "h3dp-no-layering"),
+                                    ("dp", 0, "dp"), ("dp", 1, "dp")]:
+        target = runs / as_policy / "cpu" / f"seed_{seed % 2}"
+        shutil.copytree(source / policy / "cpu" / f"seed_{seed}", target)
+        record = json.loads((target / "run.json").read_text())
+        (target / "run.json").write_text(json.dumps({**record, "policy": as_policy, "seed": seed % 2}))
+    shutil.copytree(source / "h3dp" / "cpu" / "seed_1", runs / "h3dp-no-layering" / "cpu" / "seed_1")
+    record = json.loads((runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").read_text())
+    (runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").write_text(
+        json.dumps({**record, "policy": "h3dp-no-layering"}))
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--ci", "--older-code",
+                 "--table", "per_task"]) == 0
+    methods = (tmp_path / "out" / "intervals_metaworld.md").read_text()
+    variants = (tmp_path / "out" / "intervals_variants_metaworld.md").read_text()
+    assert "w/o depth layering" not in methods and "| DP [ours, cpu] |" in methods
+    assert "H3DP (older code" in variants and "DP [ours, cpu]" not in variants
+    assert any("layering" in line for line in variants.splitlines()[2:])
+    assert (tmp_path / "out" / "probability_of_improvement_variants_metaworld.png").exists()

@@ -158,7 +158,7 @@ def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tup
     return pd.DataFrame(cells).T, pd.DataFrame(means).T
 
 
-def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path) -> Path | None:
+def improvement_figure(matrices: dict[RowKey, np.ndarray], title: str, path: Path) -> Path | None:
     """P(X > Y) + P(X = Y)/2 with bootstrap intervals for every pair of our methods with 2 or more runs
     (X before Y in the paper's order)."""
     _, metrics = _rliable()
@@ -191,9 +191,8 @@ def improvement_figure(matrices: dict[RowKey, np.ndarray], suite: str, out: Path
     ax.invert_yaxis()
     runs = ", ".join(sorted({f"{matrices[m].shape[0]} runs x {matrices[m].shape[1]} task(s)"
                              for pair in pairs for m in pair}))
-    ax.set_title(f"{suite}: probability of improvement over runs on fixed tasks ({runs}; rliable)", fontsize=10)
+    ax.set_title(f"{title}: probability of improvement over runs on fixed tasks ({runs}; rliable)", fontsize=10)
     fig.tight_layout()
-    path = out / f"probability_of_improvement_{suite}.png"
     # "tight": long method labels and the values right of the axes stay inside the image.
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png", bbox_inches="tight"))
     plt.close(fig)

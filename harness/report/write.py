@@ -575,21 +575,38 @@ def _method_of(key: tuple[str, str, str]) -> RowKey:
 
 def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path, protocol: str,
                      older_code: bool) -> list[Path]:
-    """`--ci`: the suite's aggregate table with intervals (methods, not ablation variants, over the
-    tasks they all ran) and its probability-of-improvement figure. The tasks are those the current
-    code's methods share; with `older_code`, rows of older code enter when they have runs on all of
-    them. Every row, run and task left out is named."""
+    """`--ci`: the suite's intervals table and probability-of-improvement figure for our methods (not
+    ablation variants), and, where the suite has ablation variants, one more for the variants beside
+    the methods they vary (`intervals_variants_<suite>`)."""
     from harness.budgets import variants
 
-    methods = runs[(runs.suite == suite) & ~runs.policy.isin(set(variants()))]
-    if methods.empty:
+    in_suite = runs[runs.suite == suite]
+    is_variant = in_suite.policy.isin(set(variants()))
+    written = []
+    if is_variant.all():
         print(f"{suite}: only ablation variants, no methods; intervals table skipped")
-        return []
+    else:
+        written += _write_interval_table(writer, in_suite[~is_variant], suite, "", out, protocol, older_code)
+    if is_variant.any():
+        varied = set(in_suite[is_variant].policy) | {base_policy(p) for p in in_suite[is_variant].policy}
+        written += _write_interval_table(writer, in_suite[in_suite.policy.isin(varied)], suite, "variants", out,
+                                         protocol, older_code)
+    return written
+
+
+def _write_interval_table(writer: _Writer, methods: pd.DataFrame, suite: str, kind: str, out: Path, protocol: str,
+                          older_code: bool) -> list[Path]:
+    """One intervals table and its figure over `methods`' runs (`kind`: "" for our methods, "variants"
+    for ablation variants beside the methods they vary), over the tasks the current code's rows share;
+    with `older_code`, rows of older code enter when they have runs on all of them. Every row, run and
+    task left out is named."""
+    name = f"{kind}_{suite}" if kind else suite
+    what = "Ablation variants and the methods they vary" if kind else "Our methods"
     current = current_code_rows(methods)
     if not older_code:
         older = methods[~methods.index.isin(current.index)]
         for key in dict.fromkeys(zip(older.policy, older.budget, older.note, strict=True)):
-            print(f"{suite} intervals: left out {_method_of(key).label()}: not the current code "
+            print(f"{name} intervals: left out {_method_of(key).label()}: not the current code "
                   "(--older-code lets it in)")
         methods = current
     scores = intervals.score_matrices(current, _method_of)
@@ -600,18 +617,18 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
     everyone = set().union(*ran.values())
     for task in sorted(set(methods.task) - set(scores.tasks)):
         lacking = ", ".join(sorted(everyone - ran.get(task, set())))
-        print(f"{suite} intervals: left out task {task}: no run of {lacking}")
+        print(f"{name} intervals: left out task {task}: no run of {lacking}")
     for line in scores.left_out:
-        print(f"{suite} intervals: left out {line}")
+        print(f"{name} intervals: left out {line}")
     if not scores.matrices:
-        print(f"{suite}: no task that all our methods ran" + ("" if older_code else " (of the current code)")
+        print(f"{name}: no task that all these rows ran" + ("" if older_code else " (of the current code)")
               + "; intervals table skipped")
         return []
     matrices, tasks = scores.matrices, scores.tasks
     cells, means = intervals.aggregate_table(matrices, tasks)
     few = any(intervals.too_few_for_an_interval(m) for m in matrices.values())
     runs_counts = ", ".join(str(n) for n in sorted({m.shape[0] for m in matrices.values()}))
-    writer.table(f"intervals_{suite}", cells, means, f"Our methods on {suite} over the {len(tasks)} task(s) all of "
+    writer.table(f"intervals_{name}", cells, means, f"{what} on {suite} over the {len(tasks)} task(s) all of "
                  f"them ran, {runs_counts} run(s) (seeds) per task: mean and interquartile mean (IQM; with fewer than "
                  "4 runs in all, their mean) of the per-seed, per-task success with percentile stratified-bootstrap "
                  "intervals (rliable; runs resampled within each task, the tasks held fixed: they cover run-to-run "
@@ -623,9 +640,10 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
                     "range a-b: both bounds are, from the mean of each task's lowest run to the mean of each task's "
                     "highest; [a, b]\\dag: one is; no IQM interval then." if few else "")
                  + " " + protocol, paper_delta=False)
-    figure = intervals.improvement_figure(matrices, suite, out)
+    figure = intervals.improvement_figure(matrices, f"{suite}{' (ablation variants)' if kind else ''}",
+                                          out / f"probability_of_improvement_{name}.png")
     if figure is None:
-        print(f"{suite}: no pair of methods with 2 or more seeds each; probability-of-improvement figure skipped")
+        print(f"{name}: no pair of rows with 2 or more seeds each; probability-of-improvement figure skipped")
     return [figure] if figure else []
 
 
