@@ -372,11 +372,20 @@ def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(t
     record = json.loads((runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").read_text())
     (runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").write_text(
         json.dumps({**record, "policy": "h3dp-no-layering"}))
+    # H3DP's run on another task, of the current code, does not narrow the variants' table to nothing.
+    shutil.copytree(ROOT / "results" / "runs" / "metaworld" / "drawer-open" / "h3dp" / "cpu" / "seed_0",
+                    tmp_path / "runs" / "metaworld" / "drawer-open" / "h3dp" / "cpu" / "seed_0")
     assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--ci", "--older-code",
                  "--table", "per_task"]) == 0
-    methods = (tmp_path / "out" / "intervals_metaworld.md").read_text()
+    # The methods share no task here (DP on one, today's H3DP on the other): no methods' table.
+    assert "metaworld: no task that all these rows ran" in capsys.readouterr().out
+    assert not (tmp_path / "out" / "intervals_metaworld.md").exists()
     variants = (tmp_path / "out" / "intervals_variants_metaworld.md").read_text()
-    assert "w/o depth layering" not in methods and "| DP [ours, cpu] |" in methods
     assert "H3DP (older code" in variants and "DP [ours, cpu]" not in variants
     assert any("layering" in line for line in variants.splitlines()[2:])
     assert (tmp_path / "out" / "probability_of_improvement_variants_metaworld.png").exists()
+    shutil.rmtree(tmp_path / "runs" / "metaworld" / "drawer-open")
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "again"), "--ci",
+                 "--older-code", "--table", "per_task"]) == 0
+    methods = (tmp_path / "again" / "intervals_metaworld.md").read_text()
+    assert "| DP [ours, cpu] |" in methods and "H3DP (older code" in methods and "layering" not in methods

@@ -588,9 +588,12 @@ def _write_intervals(writer: _Writer, runs: pd.DataFrame, suite: str, out: Path,
     else:
         written += _write_interval_table(writer, in_suite[~is_variant], suite, "", out, protocol, older_code)
     if is_variant.any():
-        varied = set(in_suite[is_variant].policy) | {base_policy(p) for p in in_suite[is_variant].policy}
-        written += _write_interval_table(writer, in_suite[in_suite.policy.isin(varied)], suite, "variants", out,
-                                         protocol, older_code)
+        # The variants' own tasks: the method they vary may have run more, which is not the question here.
+        ablated = in_suite[is_variant]
+        bases = in_suite[in_suite.policy.isin({base_policy(p) for p in ablated.policy}) & in_suite.task.isin(
+            set(ablated.task))]
+        written += _write_interval_table(writer, pd.concat([bases, ablated]), suite, "variants", out, protocol,
+                                         older_code)
     return written
 
 
