@@ -44,11 +44,10 @@ def spec_for(size: str, args: argparse.Namespace) -> dict:
             "warmup": 2, "threads": args.threads}
 
 
-def measure_ours(spec: dict) -> dict:
-    """Our DP at `spec`, timed as lerobot_side.py times LeRobot's."""
+def build_ours(spec: dict):
+    """Our DP at `spec` with a synthetic training batch and a batch-1 observation: (policy, batch, obs)."""
     import numpy as np
     import torch
-    from timing import time_training_and_chunk  # bench/ is this script's sys.path[0]
 
     from harness.budgets import load_budget, resolve
     from harness.policy_factory import build_policy, policy_context
@@ -80,6 +79,15 @@ def measure_ours(spec: dict) -> dict:
              "proprio": torch.randn(b, t_o, spec["state_dim"]),
              "action": torch.rand(b, t_p, spec["action_dim"]) * 2 - 1}
     obs = {"rgb": batch["rgb"][:1], "proprio": batch["proprio"][:1]}
+    return policy, batch, obs
+
+
+def measure_ours(spec: dict) -> dict:
+    """Our DP at `spec`, timed as lerobot_side.py times LeRobot's."""
+    import torch
+    from timing import time_training_and_chunk  # bench/ is this script's sys.path[0]
+
+    policy, batch, obs = build_ours(spec)
     step, chunk = time_training_and_chunk(policy, lambda: policy.compute_loss(batch)[0],
                                           lambda: policy.predict_action(obs), spec)
     return {"side": "ours", "torch": torch.__version__, "threads": torch.get_num_threads(), "train_step_s": step,
