@@ -200,7 +200,8 @@ def _run_cost(record) -> dict[str, float]:
     timings = record.timings
     if timings is None:
         return {"wall_seconds": np.nan, "cpu_seconds": np.nan}
-    span = (datetime.fromisoformat(record.finished) - datetime.fromisoformat(record.started)).total_seconds()
+    span = ((datetime.fromisoformat(record.finished) - datetime.fromisoformat(record.started)).total_seconds()
+            if record.started and record.finished else float("inf"))  # no times: not known to be one session
     one_session = not record.resumed_at_epochs and span <= timings.seconds_this_session + ONE_SESSION_SLACK_SECONDS
     cost = {}
     for key, work, session in (("wall_seconds", timings.work_seconds, timings.seconds_this_session),
