@@ -360,6 +360,8 @@ def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(t
     the method it varies, so "which component counts" gets the same statistics."""
     import json
 
+    from harness.jobs.runner import policy_source_hash
+
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown"
     runs = tmp_path / "runs" / "metaworld" / "button-press-topdown"
     for policy, seed, as_policy in [("h3dp", 0, "h3dp"), ("h3dp", 1, "h3dp"), ("h3dp", 2, "h3dp-no-layering"),
@@ -367,14 +369,17 @@ def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(t
         target = runs / as_policy / "cpu" / f"seed_{seed % 2}"
         shutil.copytree(source / policy / "cpu" / f"seed_{seed}", target)
         record = json.loads((target / "run.json").read_text())
-        (target / "run.json").write_text(json.dumps({**record, "policy": as_policy, "seed": seed % 2}))
+        older = {"policy_source_hash": "0" * 64} if policy == "h3dp" else {}  # H3DP's code, as if changed since
+        (target / "run.json").write_text(json.dumps({**record, "policy": as_policy, "seed": seed % 2, **older}))
     shutil.copytree(source / "h3dp" / "cpu" / "seed_1", runs / "h3dp-no-layering" / "cpu" / "seed_1")
     record = json.loads((runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").read_text())
     (runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").write_text(
-        json.dumps({**record, "policy": "h3dp-no-layering"}))
+        json.dumps({**record, "policy": "h3dp-no-layering", "policy_source_hash": "0" * 64}))
     # H3DP's run on another task, of the current code, does not narrow the variants' table to nothing.
-    shutil.copytree(ROOT / "results" / "runs" / "metaworld" / "drawer-open" / "h3dp" / "cpu" / "seed_0",
-                    tmp_path / "runs" / "metaworld" / "drawer-open" / "h3dp" / "cpu" / "seed_0")
+    elsewhere = tmp_path / "runs" / "metaworld" / "drawer-open" / "h3dp" / "cpu" / "seed_0"
+    shutil.copytree(ROOT / "results" / "runs" / "metaworld" / "drawer-open" / "h3dp" / "cpu" / "seed_0", elsewhere)
+    record = json.loads((elsewhere / "run.json").read_text())
+    (elsewhere / "run.json").write_text(json.dumps({**record, "policy_source_hash": policy_source_hash("h3dp")}))
     assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--ci", "--older-code",
                  "--table", "per_task"]) == 0
     # The methods share no task here (DP on one, today's H3DP on the other): no methods' table.
