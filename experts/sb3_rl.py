@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from harness import provenance, seeding
-from harness.atomic import json_text, write_atomic_together
+from harness.atomic import json_writer, write_atomic_together
 from harness.errors import HarnessError
 from harness.locks import Lock
 from harness.suites.rollout import run_episode
@@ -396,13 +396,13 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
         if success > state["best_success"]:
             state["best_success"] = success
             write_atomic_together({**agent_files(agent, folder.agent, folder.statistics),
-                               folder.record: lambda tmp: tmp.write_text(json_text(record_of(finished=False)))})
+                                   folder.record: json_writer(record_of(finished=False))})
         files = agent_files(model, folder.checkpoint, folder.checkpoint_statistics)
         if config.algo not in ON_POLICY:
             files[folder.replay_buffer] = lambda tmp: model.save_replay_buffer(tmp)
         state["seconds"] += time.perf_counter() - segment_started[0]
         segment_started[0] = time.perf_counter()
-        files[folder.state] = lambda tmp: tmp.write_text(json_text({"config": identity, "state": state}))
+        files[folder.state] = json_writer({"config": identity, "state": state})
         write_atomic_together(files)
 
     bar = tqdm(total=config.steps, initial=state["steps_done"], desc=f"{config.algo} {config.task}",
@@ -432,8 +432,7 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
         env.close()
         eval_env.close()
     record = record_of(finished=True)
-    write_atomic_together({folder.record: lambda tmp: tmp.write_text(json_text(record)),
-                       folder.curve: lambda tmp: _plot_curve(record, tmp)})
+    write_atomic_together({folder.record: json_writer(record), folder.curve: lambda tmp: _plot_curve(record, tmp)})
     return record
 
 

@@ -70,13 +70,14 @@ def write_text_atomic(path: Path, text: str) -> None:
     write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
-def json_text(value: Any) -> str:
-    """How the harness writes JSON: indented, keys sorted, one trailing newline."""
-    return json.dumps(value, indent=2, sort_keys=True) + "\n"
+def json_writer(value: Any) -> Callable[[Path], None]:
+    """A writer (for write_atomic / write_atomic_together) of `value` as the harness writes JSON:
+    indented, keys sorted, one trailing newline, UTF-8."""
+    return lambda tmp: tmp.write_text(json.dumps(value, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
 def write_json_atomic(path: Path, value: Any) -> None:
-    write_text_atomic(path, json_text(value))
+    write_atomic(path, json_writer(value))
 
 
 def write_jsonl_atomic(path: Path, rows: list[dict[str, Any]]) -> None:
