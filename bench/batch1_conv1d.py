@@ -49,6 +49,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=5)
     args = parser.parse_args()
+    if unknown := [size for size in args.sizes.split(",") if size not in SIZES]:
+        raise SystemExit(f"error: --sizes: unknown {', '.join(unknown)}; known: {', '.join(SIZES)}")
     torch.set_num_threads(args.threads)
     for channels, length in ((64, 16), (128, 8), (256, 4), (512, 8), (1024, 4)):
         conv = torch.nn.Conv1d(channels, channels, 5, padding=2).eval()
