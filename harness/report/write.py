@@ -75,9 +75,9 @@ CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha
               "unknown": "code {sha} unknown here"}
 
 
-def _code_note(status: str, sha: str, version: str) -> str:
+def _code_note(status: str, sha: str, files_hash: str | None) -> str:
     """CODE_NOTES' text of a code origin ("" for this checkout's code)."""
-    files = "unrecorded" if not version or version.startswith("commit ") else version[:8]
+    files = files_hash[:8] if files_hash else "unrecorded"
     return CODE_NOTES[status].format(sha=sha, files=files) if status else ""
 
 
@@ -86,8 +86,23 @@ class CodeOrigin:
     """Which policy code a run trained with, against this checkout's."""
 
     status: str  # "" (this checkout's policy code), or a key of CODE_NOTES
-    version: str  # what names that code: its policy-source hash (recorded, else read from git), else its commit
-    sha: str  # the commit it ran at, 7 digits
+    files_hash: str | None  # its policy files' source hash (recorded, else read from git); None: not known
+    code_sha: str  # the commit it ran at, as recorded
+
+    @property
+    def sha(self) -> str:
+        """The commit, 7 digits, as the notes print it."""
+        return self.code_sha[:7]
+
+    @property
+    def version(self) -> str:
+        """What names that code: its policy files' hash where known, else its commit."""
+        return self.files_hash if self.files_hash is not None else f"commit {self.code_sha}"
+
+    @property
+    def note(self) -> str:
+        """CODE_NOTES' text ("" for this checkout's code)."""
+        return _code_note(self.status, self.sha, self.files_hash)
 
 
 def code_origin(record) -> CodeOrigin:
@@ -98,20 +113,19 @@ def code_origin(record) -> CodeOrigin:
     from harness.policy_factory import policy_source_files
 
     files = policy_source_files(record.identity.policy)
-    sha = record.code_sha[:7]
     if not files and registry.module_of("policies", base_policy(record.identity.policy)):
-        return CodeOrigin("", "", sha)  # a policy from an outside package: not this repository's code to compare
-    version = record.policy_source_hash
-    if version is not None and files:
-        if version == provenance.source_hash(files):
-            return CodeOrigin("", version, sha)
+        return CodeOrigin("", "", record.code_sha)  # a policy from an outside package: not this repository's to compare
+    files_hash = record.policy_source_hash
+    if files_hash is not None and files:
+        if files_hash == provenance.source_hash(files):
+            return CodeOrigin("", files_hash, record.code_sha)
         status = "uncommitted" if record.code_sha.endswith("-dirty") else "older"
     else:
         status = provenance.code_status(record.code_sha, files)
         if status == "current":  # today's hash, as a record holding it would: one seed, one version
-            return CodeOrigin("", provenance.source_hash(files), sha)
-        version = (provenance.source_hash_at(record.code_sha, files) if status == "older" else None)
-    return CodeOrigin(status, version or f"commit {record.code_sha}", sha)
+            return CodeOrigin("", provenance.source_hash(files), record.code_sha)
+        files_hash = provenance.source_hash_at(record.code_sha, files) if status == "older" else None
+    return CodeOrigin(status, files_hash or None, record.code_sha)
 
 
 def code_note(record) -> str:
@@ -119,8 +133,7 @@ def code_note(record) -> str:
     source files differ from today's, `uncommitted code <sha>` when they differ and it ran on a dirty
     tree (`, policy files <hash>`: two dirty trees at one commit are two codes), `code <sha> unknown
     here` when that cannot be told."""
-    origin = code_origin(record)
-    return _code_note(origin.status, origin.sha, origin.version)
+    return code_origin(record).note
 
 
 def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
@@ -169,7 +182,8 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
                      "protocol_k": top_k_for_suite(record.suite_config.get("simulator", identity.suite)),
                      "evaluations": record.evaluations, "provenance_note": provenance_note(record.policy_provenance),
-                     "code_status": origin.status, "code_version": origin.version, "code_sha": origin.sha,
+                     "code_status": origin.status, "code_version": origin.version,
+                     "code_files_hash": origin.files_hash, "code_sha": origin.sha,
                      "current_code": not origin.status, "started": record.started,
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
@@ -186,8 +200,8 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     keys = ["policy", "budget", "code_status", "code_version"]
     named = frame.groupby(keys, sort=False)[["started", "code_sha"]].apply(first_commit_and_count).rename("commits")
     commits = frame.join(named, on=keys).commits
-    frame["note"] = [join_notes(provenance, _code_note(status, sha, version)) for provenance, status, sha, version
-                     in zip(frame.provenance_note, frame.code_status, commits, frame.code_version, strict=True)]
+    frame["note"] = [join_notes(provenance, _code_note(status, sha, files_hash)) for provenance, status, sha, files_hash
+                     in zip(frame.provenance_note, frame.code_status, commits, frame.code_files_hash, strict=True)]
     return frame
 
 
