@@ -5,10 +5,15 @@ the handle, press it down, pull the door open). A phase drives the end effector 
 proportional command in the OSC_POSE controller's normalised deltas (1 = 5 cm / 0.5 rad per step), with
 the gripper pointing down and turned to the object's yaw, and ends when the waypoint is reached or its
 step budget runs out. Collection keeps only the episodes that succeed, as for Meta-World.
+
+Scalar trigonometry and norms go through `math`, not numpy: numpy's AVX-512 kernels round some
+results differently from its AVX2 ones, and an expert's last-bit difference grows into other demos
+on another host (Door's diverged within three episodes).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +31,7 @@ CAN_TARGET_XY = np.array([0.1975, 0.4025])
 
 
 def _quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = quat_xyzw / np.linalg.norm(quat_xyzw)
+    x, y, z, w = quat_xyzw / math.hypot(*quat_xyzw)
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
@@ -34,20 +39,21 @@ def _quat_to_matrix(quat_xyzw: np.ndarray) -> np.ndarray:
 
 def _rotation_vector(rotation: np.ndarray) -> np.ndarray:
     """Axis times angle of a rotation matrix (angles below pi)."""
-    angle = np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))
+    trace = rotation[0, 0] + rotation[1, 1] + rotation[2, 2]
+    angle = math.acos(min(max((trace - 1.0) / 2.0, -1.0), 1.0))
     if angle < 1e-6:
         return np.zeros(3)
     axis = np.array([rotation[2, 1] - rotation[1, 2], rotation[0, 2] - rotation[2, 0], rotation[1, 0] - rotation[0, 1]])
-    return axis / (2.0 * np.sin(angle)) * angle
+    return axis / (2.0 * math.sin(angle)) * angle
 
 
 def _yaw(rotation: np.ndarray) -> float:
     """Heading of a frame's x axis in the world's horizontal plane."""
-    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+    return math.atan2(rotation[1, 0], rotation[0, 0])
 
 
 def _about_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
+    c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
@@ -97,7 +103,7 @@ class RobosuiteScriptedExpert:
         if yaw is not None:
             memory["yaw"] = yaw
         if (self._steps_in_phase >= phase.max_steps
-                or (phase.tolerance_m is not None and np.linalg.norm(target - eef) < phase.tolerance_m)):
+                or (phase.tolerance_m is not None and math.hypot(*(target - eef)) < phase.tolerance_m)):
             if self._phase < len(self._phases) - 1:
                 self._phase += 1
                 self._steps_in_phase = 0
@@ -183,10 +189,10 @@ def _hinge_xy(view, memory) -> np.ndarray:
     """Where the door turns, from the first frame's door and handle positions."""
     if "hinge_xy" not in memory:
         u = np.linalg.solve(HANDLE_IN_DOOR, view["handle_pos"][:2] - view["door_pos"][:2])
-        u /= np.linalg.norm(u)
+        u /= math.hypot(*u)
         memory["hinge_xy"] = view["door_pos"][:2] + HINGE_OFFSET_M * u
         # Fingers across the bar: at the door's unrotated placement (u = -x) the reset yaw does it.
-        memory["bar_yaw"] = _wrap(float(np.arctan2(u[1], u[0])) - np.pi, np.pi)
+        memory["bar_yaw"] = _wrap(math.atan2(u[1], u[0]) - np.pi, np.pi)
     return memory["hinge_xy"]
 
 
@@ -203,7 +209,7 @@ def _door_waypoint(name, view, memory):
     # Pull along the door's arc about its hinge (the free edge swings towards the robot), leaning 1 cm
     # outwards: leaning inwards turns the lever, held down, back up and lets the latch catch.
     radial = eef[:2] - hinge
-    radius = np.linalg.norm(radial)
+    radius = math.hypot(*radial)
     tangent = np.array([-radial[1], radial[0]]) / radius
     return eef + np.array([*(PULL_STEP_M * tangent + 0.01 * radial / radius), 0.0]), None
 

@@ -52,6 +52,32 @@ def test_same_seed_same_hash_other_seed_other_layouts(tmp_path, capsys):
     assert a.read("rgb", 0, 1).shape == (1, 32, 32, 3)
 
 
+def _numpy_kernel_features() -> list[str]:
+    """The SIMD extensions numpy dispatches to on this CPU beyond its baseline (AVX2, AVX-512, ...)."""
+    from numpy.core._multiarray_umath import __cpu_baseline__, __cpu_features__
+
+    return [name for name, found in __cpu_features__.items() if found and name not in __cpu_baseline__]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("suite, task", [("metaworld", "button-press-topdown"), ("robosuite", "lift")])
+def test_the_hash_does_not_depend_on_numpys_simd_kernels(tmp_path, suite, task):
+    """Hosts with and without AVX-512 run other numpy kernels, and its transcendental functions
+    round differently: np.tan was 1 ULP off at 30 degrees, which moved Meta-World's focal length and
+    so its point clouds, and robosuite's expert's trigonometry moved its actions. One demo collected
+    with every numpy kernel beyond the baseline switched off must hash as with them on."""
+    code = "import sys\nfrom harness.cli import main\nsys.exit(main(sys.argv[1:]))"
+    hashes = []
+    for out, disabled in (("all.zarr", ""), ("baseline.zarr", " ".join(_numpy_kernel_features()))):
+        args = ["collect", "--suite", suite, "--task", task, "--episodes", "1", "--seed", "0", "--image-size", "84x84",
+                "--quiet", "--out", out]
+        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=tmp_path,
+                              env={**os.environ, "NPY_DISABLE_CPU_FEATURES": disabled}, timeout=300)
+        assert proc.returncode == 0, proc.stderr
+        hashes.append(SUMMARY.match(proc.stdout.strip().splitlines()[-1]).group(3))
+    assert hashes[0] == hashes[1]
+
+
 @pytest.mark.sim
 def test_existing_output_is_refused_and_untouched(tmp_path, capsys):
     out = tmp_path / "a.zarr"

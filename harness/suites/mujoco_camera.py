@@ -13,6 +13,7 @@ in tests/test_metaworld_suite.py):
 from __future__ import annotations
 
 import atexit
+import math
 
 import numpy as np
 
@@ -91,8 +92,10 @@ def fixed_camera_model(model, data, camera_id: int, name: str, height: int, widt
     """The pinhole model of a fixed MuJoCo camera as rendered by `MujocoRGBDCamera` (square pixels,
     vertical field of view `cam_fovy`), in the OpenCV convention; ``rotate_180`` for frames a suite
     turns upright with ``img[::-1, ::-1]``. Needs ``mj_forward`` to have run (for ``cam_xpos``)."""
-    fovy = np.deg2rad(model.cam_fovy[camera_id])
-    focal = 0.5 * height / np.tan(0.5 * fovy)
+    # math.tan, not np.tan: numpy's AVX-512 tan is 1 ULP off at 30 degrees (Meta-World's fovy 60), so
+    # the focal length, the point clouds and the stores' hashes depended on the host's CPU.
+    fovy = math.radians(float(model.cam_fovy[camera_id]))
+    focal = 0.5 * height / math.tan(0.5 * fovy)
     intrinsics = np.array([[focal, 0.0, (width - 1) / 2.0],
                            [0.0, focal, (height - 1) / 2.0],
                            [0.0, 0.0, 1.0]])
