@@ -185,10 +185,18 @@ PULL_STEP_M = 0.03  # per step along the arc; a faster pull slid off the bar, a 
 HANDLE_IN_DOOR = np.array([[-0.05, 0.10], [-0.10, -0.05]])  # (handle - door) = HANDLE_IN_DOOR @ u, in xy
 
 
+def _solve_2x2(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """x with matrix @ x = rhs, by Cramer's rule: np.linalg.solve goes through OpenBLAS, whose
+    kernels (chosen for the CPU) round differently from host to host."""
+    (a, b), (c, d) = matrix
+    det = a * d - b * c
+    return np.array([(d * rhs[0] - b * rhs[1]) / det, (a * rhs[1] - c * rhs[0]) / det])
+
+
 def _hinge_xy(view, memory) -> np.ndarray:
     """Where the door turns, from the first frame's door and handle positions."""
     if "hinge_xy" not in memory:
-        u = np.linalg.solve(HANDLE_IN_DOOR, view["handle_pos"][:2] - view["door_pos"][:2])
+        u = _solve_2x2(HANDLE_IN_DOOR, view["handle_pos"][:2] - view["door_pos"][:2])
         u /= math.hypot(*u)
         memory["hinge_xy"] = view["door_pos"][:2] + HINGE_OFFSET_M * u
         # Fingers across the bar: at the door's unrotated placement (u = -x) the reset yaw does it.

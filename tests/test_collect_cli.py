@@ -60,21 +60,32 @@ def _numpy_kernel_features() -> list[str]:
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("suite, task", [("metaworld", "button-press-topdown"), ("robosuite", "lift")])
-def test_the_hash_does_not_depend_on_numpys_simd_kernels(tmp_path, suite, task):
+@pytest.mark.parametrize("suite, task, openblas_core", [
+    ("metaworld", "button-press-topdown", "Haswell"),
+    # robosuite's own controller runs through OpenBLAS, whose kernels are the CPU's: only numpy's are switched.
+    ("robosuite", "lift", None),
+])
+def test_the_hash_does_not_depend_on_numpys_simd_kernels(tmp_path, suite, task, openblas_core):
     """Hosts with and without AVX-512 run other numpy kernels, and its transcendental functions
     round differently: np.tan was 1 ULP off at 30 degrees, which moved Meta-World's focal length and
     so its point clouds, and robosuite's expert's trigonometry moved its actions. One demo collected
-    with every numpy kernel beyond the baseline switched off must hash as with them on."""
+    with every numpy kernel beyond the baseline switched off (and, for Meta-World, OpenBLAS's AVX2
+    kernels, as on an AVX2 host) must hash as with them on."""
+    if suite == "robosuite":
+        pytest.importorskip("robosuite")
     code = "import sys\nfrom harness.cli import main\nsys.exit(main(sys.argv[1:]))"
+    baseline = {"NPY_DISABLE_CPU_FEATURES": " ".join(_numpy_kernel_features()),
+                **({"OPENBLAS_CORETYPE": openblas_core} if openblas_core else {})}
     hashes = []
-    for out, disabled in (("all.zarr", ""), ("baseline.zarr", " ".join(_numpy_kernel_features()))):
+    for out, env in (("all.zarr", {}), ("baseline.zarr", baseline)):
         args = ["collect", "--suite", suite, "--task", task, "--episodes", "1", "--seed", "0", "--image-size", "84x84",
                 "--quiet", "--out", out]
         proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=tmp_path,
-                              env={**os.environ, "NPY_DISABLE_CPU_FEATURES": disabled}, timeout=300)
+                              env={**os.environ, **env}, timeout=300)
         assert proc.returncode == 0, proc.stderr
-        hashes.append(SUMMARY.match(proc.stdout.strip().splitlines()[-1]).group(3))
+        summary = SUMMARY.match(proc.stdout.strip().splitlines()[-1])
+        assert summary, proc.stdout
+        hashes.append(summary.group(3))
     assert hashes[0] == hashes[1]
 
 

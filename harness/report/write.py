@@ -86,7 +86,8 @@ class CodeOrigin:
     """Which policy code a run trained with, against this checkout's."""
 
     status: str  # "" (this checkout's policy code), or a key of CODE_NOTES
-    files_hash: str | None  # its policy files' source hash (recorded, else read from git); None: not known
+    files_hash: str | None  # its policy files' source hash (recorded, else read from git); None: not known;
+    # "" for a policy from an outside package (not this repository's to compare)
     code_sha: str  # the commit it ran at, as recorded
 
     @property
