@@ -73,15 +73,14 @@ def test_the_hash_does_not_depend_on_numpys_simd_kernels(tmp_path, suite, task, 
     kernels, as on an AVX2 host) must hash as with them on."""
     if suite == "robosuite":
         pytest.importorskip("robosuite")
-    code = "import sys\nfrom harness.cli import main\nsys.exit(main(sys.argv[1:]))"
     baseline = {"NPY_DISABLE_CPU_FEATURES": " ".join(_numpy_kernel_features()),
                 **({"OPENBLAS_CORETYPE": openblas_core} if openblas_core else {})}
     hashes = []
     for out, env in (("all.zarr", {}), ("baseline.zarr", baseline)):
         args = ["collect", "--suite", suite, "--task", task, "--episodes", "1", "--seed", "0", "--image-size", "84x84",
                 "--quiet", "--out", out]
-        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, cwd=tmp_path,
-                              env={**os.environ, **env}, timeout=300)
+        code = f"import sys\nfrom harness.cli import main\nsys.exit(main({args!r}))"
+        proc = _run_cli_in_subprocess(code, env, tmp_path)
         assert proc.returncode == 0, proc.stderr
         summary = SUMMARY.match(proc.stdout.strip().splitlines()[-1])
         assert summary, proc.stdout
