@@ -1,6 +1,7 @@
 """`harness report --ci`: rliable's intervals and probability of improvement over our runs, and the
 report's marks on runs of older code. Scores here are chosen to make the statistics checkable."""
 
+import re
 import shutil
 from pathlib import Path
 
@@ -153,8 +154,12 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
                 shutil.copytree(task_dir / policy, only / "metaworld" / task_dir.name / policy)
     assert main(["report", "--runs", str(only), "--out", str(tmp_path / "r2"), "--ci", "--table", "per_task"]) == 0
     intervals_md = (tmp_path / "r2" / "intervals_metaworld.md").read_text()
-    assert "| DP [ours, cpu] |" in intervals_md and "| DP3 [ours, cpu] |" in intervals_md
-    assert "1 x 2" in intervals_md  # one seed on two tasks
+    for label, policy in (("DP", "dp"), ("DP3", "dp3")):
+        # The column counts the seeds every task shares, however many the study has committed.
+        seeds = min(len(list((only / "metaworld" / task).glob(f"{policy}/cpu/seed_*")))
+                    for task in ("button-press-topdown", "drawer-open"))
+        assert seeds >= 1 and f"| {label} [ours, cpu] |" in intervals_md
+        assert re.search(rf"\| {label} \[ours, cpu\] \|[^\n]*\| {seeds} x 2 \|", intervals_md)
     text = (report / "per_task_metaworld.md").read_text()
     older = set()
     for record, _ in finished_records(runs):
