@@ -2,8 +2,9 @@
 # easy task in minutes on a 2-core laptop (goal: 12 minutes, both >= 30%; results/first_command/ has the
 # measured run). It shows the comparison a user came for at a glance; it is not the paper's protocol
 # (`paper`) nor the laptop study (`cpu`). Horizons and T are the paper's Meta-World values; model, data
-# and epochs cut. 36 epochs since H3DP's encoders run channels-last (its train step 3x faster): at 20
-# epochs H3DP read 15% and DP 30%; at 36, 45% and 40% (30% and 25% at epoch 18).
+# and epochs cut. 33 epochs since H3DP's encoders run channels-last (its train step 3x faster): at 20
+# epochs H3DP read 15% and DP 30%; at 36, 45% and 40% (30% and 25% at epoch 18), but the command took
+# 12.2 min alone, over the goal; 33 leaves the machine's half-minute of run-to-run spread inside it.
 name: quick
 description: H3DP vs DP on one easy task in minutes on a laptop
 defaults:
@@ -12,7 +13,7 @@ defaults:
   image_size: [64, 64]
   horizons: {obs: 2, action: 2, pred: 4}
   train:
-    epochs: 36
+    epochs: 33
     batch_size: 64
     lr: 3.0e-4  # as the cpu budget: ~100x fewer steps than the paper's
     betas: [0.95, 0.999]
@@ -23,10 +24,10 @@ defaults:
     precision: fp32
     ema: true
     eval_untrained: true
-    # One evaluation of the trained policy, at the end (epoch 36), beside the untrained one: an
+    # One evaluation of the trained policy, at the end (epoch 33), beside the untrained one: an
     # evaluation of a policy that cannot act yet runs every episode to the 200-step cap (~50 s here).
     # With a second one at epoch 18 the command took 13.0 min alone, 12.2 without (results/README.md).
-    eval_every_epochs: 36
+    eval_every_epochs: 33
     checkpoint_every_epochs: 5
   eval:
     episodes: 20
