@@ -398,13 +398,21 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     methods = [key.label() for key in
                ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))]
     colors = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
+    # Marker and dash differ per method too: two methods with the same evaluations (the first
+    # command's H3DP and DP can both read 0 then 40) would otherwise draw one line over the other.
+    styles = {m: (("o", "s", "^", "D", "v", "P", "X")[i % 7], ("-", "--", "-.", ":")[i % 4])
+              for i, m in enumerate(methods)}
     for ax, task in zip(axes.flat, tasks, strict=False):
         for (policy, budget, note), group in df[df.task == task].groupby(["policy", "budget", "note"]):
             curves = pd.DataFrame([{e.epoch: 100 * e.success_rate for e in evals}
                                    for evals in group.evaluations]).sort_index(axis=1)
             mean, std = curves.mean(), curves.std(ddof=0).fillna(0)
             label = method_key(policy, budget, note).label()
-            ax.plot(mean.index, mean.values, marker="o", ms=3, label=label, color=colors[label])
+            marker, dash = styles[label]
+            # In the tables' order from the bottom up: the first method's solid line lies under the
+            # dashes of the next, so both stay visible where they coincide.
+            ax.plot(mean.index, mean.values, marker=marker, ms=4, ls=dash, mfc="none", label=label,
+                    color=colors[label], zorder=3 + methods.index(label))
             ax.fill_between(mean.index, mean - std, mean + std, color=colors[label], alpha=0.2)
         ax.set_title(task)
         ax.set_xlabel("epoch")
