@@ -4,7 +4,7 @@
 # (`paper`) nor the laptop study (`cpu`). Horizons and T are the paper's Meta-World values; model, data
 # and epochs cut. 33 epochs since H3DP's encoders run channels-last (its train step 3x faster): at 20
 # epochs H3DP read 15% and DP 30%; at 36, 45% and 40% (30% and 25% at epoch 18), but the command took
-# 12.2 min alone, over the goal; 33 leaves the machine's half-minute of run-to-run spread inside it.
+# 12.2 min alone, over the goal; at 33, 9.8 min on a faster host (H3DP 40%, DP 40%), ~11.4 estimated there.
 name: quick
 description: H3DP vs DP on one easy task in minutes on a laptop
 defaults:
@@ -26,7 +26,7 @@ defaults:
     eval_untrained: true
     # One evaluation of the trained policy, at the end (epoch 33), beside the untrained one: an
     # evaluation of a policy that cannot act yet runs every episode to the 200-step cap (~50 s here).
-    # With a second one at epoch 18 the command took 13.0 min alone, 12.2 without (results/README.md).
+    # With a second one (at epoch 18 of 36) the command took 13.0 min alone, 12.2 without (results/README.md).
     eval_every_epochs: 33
     checkpoint_every_epochs: 5
   eval:
