@@ -397,23 +397,20 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     fig, axes = plt.subplots(rows, cols, figsize=(max(7.0, 4.5 * cols), 3.4 * rows), squeeze=False)
     methods = [key.label() for key in
                ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))]
-    colors = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
-    # Marker and dash differ per method too: two methods with the same evaluations (the first
-    # command's H3DP and DP can both read 0 then 40) would otherwise draw one line over the other.
-    styles = {m: (("o", "s", "^", "D", "v", "P", "X")[i % 7], ("-", "--", "-.", ":")[i % 4])
-              for i, m in enumerate(methods)}
+    # Marker and dash differ per method as well as colour: two methods with the same evaluations (the
+    # first command's H3DP and DP can both read 0 then 40) would otherwise draw one line over the
+    # other. Drawn in the tables' order from the bottom up, the first method's solid line lies under
+    # the next one's dashes, so both stay visible where they coincide.
+    styles = {m: {"color": plt.cm.tab10(i % 10), "marker": ("o", "s", "^", "D", "v", "P", "X")[i % 7],
+                  "ls": ("-", "--", "-.", ":")[i % 4], "zorder": 3 + i} for i, m in enumerate(methods)}
     for ax, task in zip(axes.flat, tasks, strict=False):
         for (policy, budget, note), group in df[df.task == task].groupby(["policy", "budget", "note"]):
             curves = pd.DataFrame([{e.epoch: 100 * e.success_rate for e in evals}
                                    for evals in group.evaluations]).sort_index(axis=1)
             mean, std = curves.mean(), curves.std(ddof=0).fillna(0)
             label = method_key(policy, budget, note).label()
-            marker, dash = styles[label]
-            # In the tables' order from the bottom up: the first method's solid line lies under the
-            # dashes of the next, so both stay visible where they coincide.
-            ax.plot(mean.index, mean.values, marker=marker, ms=4, ls=dash, mfc="none", label=label,
-                    color=colors[label], zorder=3 + methods.index(label))
-            ax.fill_between(mean.index, mean - std, mean + std, color=colors[label], alpha=0.2)
+            ax.plot(mean.index, mean.values, ms=4, mfc="none", label=label, **styles[label])
+            ax.fill_between(mean.index, mean - std, mean + std, color=styles[label]["color"], alpha=0.2)
         ax.set_title(task)
         ax.set_xlabel("epoch")
         ax.set_ylabel("success (%)")
