@@ -219,7 +219,8 @@ def test_inference_bench_and_asynchronous_evaluation(smoke_run, tmp_path):
 def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
     """The record's CPU seconds are the run's own and its evaluation workers' (reaped when it ends):
     at least what the children reaped during the command used, at most the command's total."""
-    import os
+    import subprocess
+    import sys
 
     import yaml
 
@@ -230,12 +231,23 @@ def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
     budget["defaults"]["eval"]["workers"] = 2
     budget["defaults"]["train"]["epochs"] = 2  # 3 evaluations: the workers' CPU still dwarfs the training's
     (tmp_path / "two_workers.yaml").write_text(yaml.safe_dump(budget))
-    before = os.times()
-    assert main(["run", "--suite", "smoke", "--policies", "dp", "--budget", str(tmp_path / "two_workers.yaml"),
-                 "--out", str(tmp_path / "runs"), "--data", str(root / "data"), "--quiet"]) == 0
-    after = os.times()
-    children = after.children_user + after.children_system - before.children_user - before.children_system
-    total = children + after.user + after.system - before.user - before.system
+    # Measured in a fresh interpreter: in this one, a child left by an earlier test may be reaped inside
+    # the window and counted as a worker of this run (it failed that way once).
+    argv = ["run", "--suite", "smoke", "--policies", "dp", "--budget", str(tmp_path / "two_workers.yaml"),
+            "--out", str(tmp_path / "runs"), "--data", str(root / "data"), "--quiet"]
+    measure = ("import json, os, sys\n"
+               "from harness.cli import main\n"
+               "before = os.times()\n"
+               "rc = main(sys.argv[1:])\n"
+               "after = os.times()\n"
+               "print(json.dumps({'rc': rc, 'children': after.children_user + after.children_system"
+               " - before.children_user - before.children_system,"
+               " 'own': after.user + after.system - before.user - before.system}))\n")
+    finished = subprocess.run([sys.executable, "-c", measure, *argv], capture_output=True, text=True, check=True)
+    measured = json.loads(finished.stdout.strip().splitlines()[-1])
+    assert measured["rc"] == 0
+    children = measured["children"]
+    total = children + measured["own"]
     run = tmp_path / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0" / "run.json"
     timings = json.loads(run.read_text())["timings"]
     recorded = timings["cpu_seconds_this_session"]
