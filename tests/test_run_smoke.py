@@ -243,7 +243,8 @@ def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
                "print(json.dumps({'rc': rc, 'children': after.children_user + after.children_system"
                " - before.children_user - before.children_system,"
                " 'own': after.user + after.system - before.user - before.system}))\n")
-    finished = subprocess.run([sys.executable, "-c", measure, *argv], capture_output=True, text=True, check=True)
+    finished = subprocess.run([sys.executable, "-c", measure, *argv], capture_output=True, text=True)
+    assert finished.returncode == 0, finished.stderr[-4000:]  # the traceback the in-process call showed
     measured = json.loads(finished.stdout.strip().splitlines()[-1])
     assert measured["rc"] == 0
     children = measured["children"]
