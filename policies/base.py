@@ -63,6 +63,29 @@ class Policy(nn.Module, abc.ABC):
     def obs_keys(self) -> tuple[str, ...]:
         """Observation keys the policy reads (subset of rgb, depth, proprio, point_cloud...)."""
 
+    @property
+    def visual_keys(self) -> tuple[str, ...]:
+        """The observation keys of its visual input (images, depth, point clouds): every key it reads
+        but proprioception. Empty for a blind policy. Vision reliance shuffles these across windows."""
+        return tuple(key for key in self.obs_keys if key != "proprio")
+
+    def visual_features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        """The visual part of the policy's condition, one vector per sample (B, D), in eval mode;
+        None for a policy without visual input. Its spread across frames tells a collapsed encoder
+        (the same vector for every frame) from one that sees."""
+        return None
+
+    def denoising_stage(self, steps: torch.Tensor) -> torch.Tensor | None:
+        """The 0-based stage of each training timestep for a policy whose condition changes along the
+        reverse process (H3DP's scales); None for one condition throughout."""
+        return None
+
+    def staged_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        """The training loss with every timestep conditioned as the reverse process conditions it at
+        inference (H3DP: stage k on f̂_k, whatever `train_condition` trains on); for a policy with one
+        condition throughout, the training loss itself. Vision reliance per stage is measured on it."""
+        return self.compute_loss(batch)
+
     @abc.abstractmethod
     def fit_normalizer(self, stats: dict[str, dict[str, np.ndarray]]) -> None:
         """Set normalisation from dataset statistics (before training; saved in the state dict)."""

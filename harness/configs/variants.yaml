@@ -18,3 +18,7 @@ h3dp-n5:               {policy: h3dp, label: "H3DP (N=5)", options: {n_layers: 5
 h3dp-n6:               {policy: h3dp, label: "H3DP (N=6)", options: {n_layers: 6}}
 # DP3 under different segmentation qualities (Appendix E.5, `dp3_segmentation`); `dp3` itself is `ideal`.
 dp3-no-ideal:          {policy: dp3, label: "DP3 (no ideal segmentation)", options: {segmentation: no_ideal}}
+# The blind control (issue: vision reliance): Diffusion Policy with no visual input, proprioception
+# only, the same U-Net, horizons and training. What acting without seeing achieves; its vision
+# reliance is 0 by construction.
+dp-blind:              {policy: dp, label: "DP (blind: proprioception only)", options: {use_vision: false}}

@@ -28,7 +28,7 @@ from policies.carp.configuration_carp import CARPConfig
 from policies.common.multiscale_vq import MultiScaleQuantizer
 from policies.common.normalizer import Normalizer
 from policies.common.vision import crop_shape, make_encoder
-from policies.dp.modeling_dp import encode_observation
+from policies.dp.modeling_dp import encode_observation, image_features
 
 
 class ResBlock1d(nn.Module):
@@ -211,6 +211,9 @@ class CARPPolicy(Policy):
     def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         return encode_observation(obs, self.encoder, self.crop_size, self.training, self.normalizer, False,
                                   self.config.use_proprio, self.context.depth_range_m)
+
+    def visual_features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return image_features(obs, self.encoder, self.crop_size, self.training, False, self.context.depth_range_m)
 
     def scale_inputs(self, tokens: list[torch.Tensor]) -> list[torch.Tensor]:
         """Teacher forcing: [r_1 .. r_{K-1}] -> f̂_1 .. f̂_{K-1} resized to l_2 .. l_K, each (B, l_k * G, C)."""

@@ -101,7 +101,27 @@ def diffusion_loss(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tensor
     steps = torch.randint(0, scheduler.config.num_train_timesteps, (actions.shape[0],), device=actions.device)
     noisy = scheduler.add_noise(actions, noise, steps)
     target = noise if prediction_type == "epsilon" else actions
-    return torch.nn.functional.mse_loss(denoiser(noisy, steps), target)
+    prediction = denoiser(noisy, steps)
+    errors = _denoising_errors.get()
+    if errors is not None:
+        errors.append((steps.detach(), (prediction.detach() - target).pow(2).flatten(1).mean(1)))
+    # The training loss itself stays F.mse_loss: a per-sample mean first would round differently.
+    return torch.nn.functional.mse_loss(prediction, target)
+
+
+_denoising_errors: contextvars.ContextVar[list | None] = contextvars.ContextVar("denoising_errors", default=None)
+
+
+@contextlib.contextmanager
+def record_denoising_errors() -> Iterator[list[tuple[torch.Tensor, torch.Tensor]]]:
+    """Inside the block, every `diffusion_loss` appends (timesteps (B,), per-sample squared error (B,)):
+    what the vision-reliance probe compares between true and shuffled observations, by stage."""
+    errors: list[tuple[torch.Tensor, torch.Tensor]] = []
+    token = _denoising_errors.set(errors)
+    try:
+        yield errors
+    finally:
+        _denoising_errors.reset(token)
 
 
 # Analyses (e.g. `harness analyze spectrum`) read the intermediate chunks of the reverse process

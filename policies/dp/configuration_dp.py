@@ -2,6 +2,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from policies.common.proprio import check_dropout
+
 
 @dataclass(frozen=True)
 class DPConfig:
@@ -11,6 +13,20 @@ class DPConfig:
     crop_fraction: float = 0.9  # random crop in training, centre crop in evaluation (1.0 = none)
     use_depth: bool = False  # DP (w/ depth): depth as a 4th image channel
     use_proprio: bool = True
+    # False: no image input at all (the blind control `dp-blind`: proprioception only, the same U-Net,
+    # horizons and training), whose vision reliance is 0 by construction.
+    use_vision: bool = True
+    # Levers against the proprioceptive shortcut (off in every budget; docs/design-choices.md, "Vision
+    # reliance"): a LayerNorm on the image features, as DP3's encoder ends in, so the FiLM condition
+    # sees them at the scale of the normalised proprioception; and proprioception dropped per sample
+    # with this probability in training.
+    visual_norm: bool = False
+    proprio_dropout: float = 0.0
     down_dims: tuple[int, ...] = (64, 128)
     step_embed_dim: int = 64
     kernel_size: int = 3
+
+    def __post_init__(self):
+        if not (self.use_vision or self.use_proprio):
+            raise ValueError("a policy needs an input: use_vision and use_proprio cannot both be false")
+        check_dropout(self.proprio_dropout)

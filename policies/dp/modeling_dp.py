@@ -13,6 +13,7 @@ from policies.base import PolicyContext
 from policies.common import diffusion
 from policies.common.global_condition import GlobalConditionDiffusionPolicy
 from policies.common.normalizer import Normalizer
+from policies.common.proprio import drop_proprio
 from policies.common.unet1d import ConditionalUnet1D
 from policies.common.vision import crop, crop_shape, depth_to_unit, make_encoder
 from policies.dp.configuration_dp import DPConfig
@@ -28,17 +29,26 @@ def images_to_tensor(obs: dict[str, torch.Tensor], use_depth: bool, depth_range:
     return images
 
 
-def encode_observation(obs: dict[str, torch.Tensor], encoder: torch.nn.Module, crop_size: tuple[int, int],
-                       training: bool, normalizer: Normalizer, use_depth: bool, use_proprio: bool,
-                       depth_range: tuple[float, float]) -> torch.Tensor:
-    """Observation window -> image features of every step [then normalised proprioception of every
-    step], one vector per sample (B, T_o * (feature_dim [+ proprio_dim]))."""
-    batch = obs["rgb"].shape[0]
+def image_features(obs: dict[str, torch.Tensor], encoder: torch.nn.Module, crop_size: tuple[int, int],
+                   training: bool, use_depth: bool, depth_range: tuple[float, float]) -> torch.Tensor:
+    """Observation window -> the image features of every step, one vector per sample (B, T_o * feature_dim)."""
     images = images_to_tensor(obs, use_depth, depth_range)
-    features = encoder(crop(images, crop_size, random=training)).view(batch, -1)
+    return encoder(crop(images, crop_size, random=training)).view(obs["rgb"].shape[0], -1)
+
+
+def encode_observation(obs: dict[str, torch.Tensor], encoder: torch.nn.Module | None, crop_size: tuple[int, int],
+                       training: bool, normalizer: Normalizer, use_depth: bool, use_proprio: bool,
+                       depth_range: tuple[float, float], proprio_dropout: float = 0.0) -> torch.Tensor:
+    """Observation window -> image features of every step (none without an encoder) [then normalised
+    proprioception of every step, dropped per sample with `proprio_dropout` in training], one vector
+    per sample (B, T_o * ([feature_dim] + [proprio_dim]))."""
+    parts = []
+    if encoder is not None:
+        parts.append(image_features(obs, encoder, crop_size, training, use_depth, depth_range))
     if use_proprio:
-        features = torch.cat([features, normalizer.normalize("proprio", obs["proprio"].float()).flatten(1)], dim=-1)
-    return features
+        proprio = normalizer.normalize("proprio", obs["proprio"].float()).flatten(1)
+        parts.append(drop_proprio(proprio, proprio_dropout, training))
+    return torch.cat(parts, dim=-1)
 
 
 class DiffusionPolicy(GlobalConditionDiffusionPolicy):
@@ -49,26 +59,36 @@ class DiffusionPolicy(GlobalConditionDiffusionPolicy):
     def __init__(self, config: DPConfig, context: PolicyContext):
         super().__init__(config, context)
         self.crop_size = crop_shape(context.image_size, config.crop_fraction)
-        self.encoder = self.build_encoder(config)
+        self.encoder = self.build_encoder(config) if config.use_vision else None
         proprio = context.proprio_dim if config.use_proprio else 0
-        cond_dim = context.obs_horizon * (config.feature_dim + proprio)
+        cond_dim = context.obs_horizon * ((config.feature_dim if config.use_vision else 0) + proprio)
         self.unet = ConditionalUnet1D(context.action_dim, cond_dim, config.down_dims, config.step_embed_dim,
                                       config.kernel_size)
         self.normalizer = Normalizer({"action": context.action_dim, "proprio": context.proprio_dim})
         self.scheduler = diffusion.make_scheduler(context.diffusion)
 
     def build_encoder(self, config: DPConfig) -> torch.nn.Module:
-        """(B*T, C, h, w) images in [0, 1] -> (B*T, feature_dim)."""
-        return make_encoder(config.encoder, 4 if config.use_depth else 3, config.feature_dim, config.encoder_channels)
+        """(B*T, C, h, w) images in [0, 1] -> (B*T, feature_dim) [layer-normalised with `visual_norm`]."""
+        encoder = make_encoder(config.encoder, 4 if config.use_depth else 3, config.feature_dim,
+                               config.encoder_channels)
+        return torch.nn.Sequential(encoder, torch.nn.LayerNorm(config.feature_dim)) if config.visual_norm else encoder
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        return ("rgb", "depth", "proprio") if self.config.use_depth else ("rgb", "proprio")
+        images = (("rgb", "depth") if self.config.use_depth else ("rgb",)) if self.config.use_vision else ()
+        return (*images, "proprio")
 
     def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Observation window -> one condition vector per sample (B, cond_dim)."""
         return encode_observation(obs, self.encoder, self.crop_size, self.training, self.normalizer,
-                                  self.config.use_depth, self.config.use_proprio, self.context.depth_range_m)
+                                  self.config.use_depth, self.config.use_proprio, self.context.depth_range_m,
+                                  self.config.proprio_dropout)
+
+    def visual_features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        if self.encoder is None:
+            return None
+        return image_features(obs, self.encoder, self.crop_size, self.training, self.config.use_depth,
+                              self.context.depth_range_m)
 
 
 class DiffusionPolicyDepth(DiffusionPolicy):

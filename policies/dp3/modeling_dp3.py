@@ -82,10 +82,12 @@ class DP3Policy(GlobalConditionDiffusionPolicy):
         unit = {"min": -np.ones(3), "max": np.ones(3)}
         super().fit_normalizer({self.points_key: unit, **stats})
 
-    def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+    def visual_features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         points = self.normalizer.normalize(self.points_key, obs[self.points_key].float())
-        batch = points.shape[0]
-        features = self.encoder(points.flatten(0, 1)).view(batch, -1)
+        return self.encoder(points.flatten(0, 1)).view(points.shape[0], -1)
+
+    def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        features = self.visual_features(obs)
         if self.config.use_proprio:
             state = self.normalizer.normalize("proprio", obs["proprio"].float())
             features = torch.cat([features, self.state_mlp(state).flatten(1)], dim=-1)

@@ -18,9 +18,13 @@ class DPDinoV2Config(DPConfig):
     freeze_encoder: bool = False  # train only the projection of the CLS token (and the U-Net)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.encoder != "dinov2_vits14":
             raise ValueError(f"dp_dinov2 uses the dinov2_vits14 encoder, got {self.encoder!r}")
         if self.input_size % 14 or self.input_size < 14:
             raise ValueError(f"input_size must be a positive multiple of the patch size 14, got {self.input_size}")
         if self.use_depth:
             raise ValueError("dp_dinov2 reads RGB only (DINOv2 is an RGB model)")
+        if self.visual_norm:
+            raise ValueError("dp_dinov2's CLS-token head is its own; visual_norm is a lever of the light and ResNet "
+                             "encoders")

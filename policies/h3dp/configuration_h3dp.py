@@ -2,6 +2,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from policies.common.proprio import check_dropout
+
 
 @dataclass(frozen=True)
 class H3DPConfig:
@@ -28,6 +30,10 @@ class H3DPConfig:
     # --- proprioception ---
     use_proprio: bool = True
     proprio_mask: bool = False  # Appendix D.3: mask with probability p = 1 - progress over training
+    # Levers against the proprioceptive shortcut, as DP's (off in every budget; not in the paper): a
+    # LayerNorm on each scale's projected visual condition, and proprioception dropped per sample.
+    visual_norm: bool = False
+    proprio_dropout: float = 0.0
     # --- denoiser ---
     down_dims: tuple[int, ...] = (64, 128)
     step_embed_dim: int = 64
@@ -40,6 +46,7 @@ class H3DPConfig:
             raise ValueError(f"depth_range must be fixed or per_frame, got {self.depth_range!r}")
         if not 1 <= self.n_layers <= 8:
             raise ValueError(f"n_layers must be in 1..8, got {self.n_layers}")
+        check_dropout(self.proprio_dropout)
         if self.train_condition not in ("final", "stage"):
             raise ValueError(f"train_condition must be final or stage, got {self.train_condition!r}")
         if len(self.stage_boundaries) != len(self.scales) + 1 or list(self.stage_boundaries) != sorted(

@@ -16,6 +16,7 @@ from policies.base import DataRequest, Policy, PolicyContext
 from policies.common import diffusion
 from policies.common.multiscale_vq import MultiScaleQuantizer
 from policies.common.normalizer import Normalizer
+from policies.common.proprio import drop_proprio
 from policies.common.unet1d import ConditionalUnet1D
 from policies.common.vision import crop, crop_shape, depth_to_unit
 from policies.h3dp.configuration_h3dp import H3DPConfig
@@ -57,7 +58,8 @@ class H3DPPolicy(Policy):
         reduced = 8
         self.projection = nn.Sequential(
             nn.Conv2d(layers * config.channels, layers * reduced, 1, groups=layers), nn.Flatten(),
-            nn.Linear(layers * reduced * finest[0] * finest[1], config.cond_dim), nn.Mish())
+            nn.Linear(layers * reduced * finest[0] * finest[1], config.cond_dim), nn.Mish(),
+            *([nn.LayerNorm(config.cond_dim)] if config.visual_norm else []))
         proprio = context.proprio_dim if config.use_proprio else 0
         self.unet = ConditionalUnet1D(context.action_dim, context.obs_horizon * (config.cond_dim + proprio),
                                       tuple(config.down_dims), config.step_embed_dim, config.kernel_size)
@@ -111,12 +113,8 @@ class H3DPPolicy(Policy):
     # --- Section 3.2: multi-scale representation ---------------------------------------------------
     def encode(self, obs: dict[str, torch.Tensor]) -> tuple[list[torch.Tensor], torch.Tensor, dict[str, float]]:
         """Observation window -> one FiLM condition per scale [(B, cond)]*K, L_consistency, usage."""
-        b, t = obs["rgb"].shape[:2]
-        rgb = obs["rgb"].flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0
-        depth = obs["depth"].flatten(0, 1).float().unsqueeze(1)
-        rgbd = crop(torch.cat([rgb, depth], dim=1), self.crop_size, random=self.training)
-        features = self.encoder(self.layer_images(rgbd[:, :3], rgbd[:, 3]))
-        multiscale, consistency, usage, _ = self.quantizer(features)
+        b = obs["rgb"].shape[0]
+        multiscale, consistency, usage = self._multiscale(obs)
         proprio = None
         if self.config.use_proprio:
             proprio = self.normalizer.normalize("proprio", obs["proprio"].float()).flatten(1)
@@ -124,13 +122,34 @@ class H3DPPolicy(Policy):
                 # Appendix D.3: p(t) = 1 - t/T, from always masked to never over training.
                 keep = torch.rand(b, 1, device=proprio.device) >= 1.0 - self.training_progress
                 proprio = proprio * keep
-        conds = []
-        for f_hat in multiscale:
-            visual = self.projection(f_hat.flatten(1, 2)).view(b, -1)
-            conds.append(visual if proprio is None else torch.cat([visual, proprio], dim=-1))
-        return conds, consistency, usage
+            proprio = drop_proprio(proprio, self.config.proprio_dropout, self.training)
+        conds = [self._project(f_hat, b) for f_hat in multiscale]
+        return [c if proprio is None else torch.cat([c, proprio], dim=-1) for c in conds], consistency, usage
+
+    def _multiscale(self, obs: dict[str, torch.Tensor]) -> tuple[list[torch.Tensor], torch.Tensor, dict[str, float]]:
+        """Observation window -> f̂_1 .. f̂_K of every frame (B*T_o, M, C, h_K, w_K), L_consistency, usage."""
+        rgb = obs["rgb"].flatten(0, 1).permute(0, 3, 1, 2).float() / 255.0
+        depth = obs["depth"].flatten(0, 1).float().unsqueeze(1)
+        rgbd = crop(torch.cat([rgb, depth], dim=1), self.crop_size, random=self.training)
+        features = self.encoder(self.layer_images(rgbd[:, :3], rgbd[:, 3]))
+        multiscale, consistency, usage, _ = self.quantizer(features)
+        return multiscale, consistency, usage
+
+    def _project(self, f_hat: torch.Tensor, batch: int) -> torch.Tensor:
+        """One scale's f̂_k of every frame -> its visual condition, T_o steps concatenated (B, T_o * cond_dim)."""
+        return self.projection(f_hat.flatten(1, 2)).view(batch, -1)
+
+    def visual_features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The finest scale's projected f̂_K: what training conditions on (Eq. 5) and the last
+        denoising stage acts on."""
+        return self._project(self._multiscale(obs)[0][-1], obs["rgb"].shape[0])
 
     # --- Section 3.3: hierarchical action generation -----------------------------------------------
+    def denoising_stage(self, steps: torch.Tensor) -> torch.Tensor | None:
+        if len(self.config.active_scales) == 1 or not self.config.hierarchical_action:
+            return None  # one condition, f̂_K, along the whole reverse process
+        return self._stage(steps, len(self.config.active_scales))
+
     def _stage(self, steps: torch.Tensor, n_scales: int) -> torch.Tensor:
         if n_scales == 1 or not self.config.hierarchical_action:
             return torch.full_like(steps, n_scales - 1)
@@ -146,9 +165,15 @@ class H3DPPolicy(Policy):
         return denoise
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        return self._loss(batch, per_stage=self.config.train_condition == "stage")
+
+    def staged_loss(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        return self._loss(batch, per_stage=True)
+
+    def _loss(self, batch: dict[str, torch.Tensor], per_stage: bool) -> tuple[torch.Tensor, dict[str, float]]:
         conds, consistency, usage = self.encode(batch)
         actions = self.normalizer.normalize("action", batch["action"].float())
-        denoise = self._denoiser(conds, per_stage=self.config.train_condition == "stage")
+        denoise = self._denoiser(conds, per_stage=per_stage)
         diffusion_loss = diffusion.diffusion_loss(denoise, actions, self.scheduler,
                                                   self.context.diffusion.prediction_type)
         loss = diffusion_loss + self.config.alpha * consistency
