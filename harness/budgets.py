@@ -130,6 +130,29 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class VisionProbeConfig:
+    """Vision reliance (harness.evaluate.vision): the policy's own training loss on held-out windows
+    with its true visual input and with that input shuffled across windows, measured as it trains."""
+
+    demos: int = 5  # held-out demonstrations, collected once per task like the training demos
+    # Their seed block (harness.seeding.demo_episode_seed): disjoint from the training demos' (checked).
+    demo_seed: int = MAX_SEED
+    windows: int = 256  # chosen from the held-out demos with a fixed generator: the same for every method
+    shuffles: int = 3  # derangements of the visual input; the spread of reliance over them is recorded
+    every_epochs: int = 5  # and at epoch 0 and the last epoch
+    batch_size: int = 64
+
+    def __post_init__(self):
+        _at_least(self, demos=1, demo_seed=0, windows=2, shuffles=1, every_epochs=1, batch_size=1)
+        if self.demo_seed > MAX_SEED:
+            raise ValueError(f"demo_seed must be at most {MAX_SEED}, got {self.demo_seed}")
+
+    def epochs(self, last_epoch: int) -> list[int]:
+        """The epochs probed: 0 (untrained), every `every_epochs` and the last."""
+        return [e for e in range(last_epoch + 1) if e % self.every_epochs == 0 or e == last_epoch]
+
+
+@dataclass(frozen=True)
 class RunConfig:
     budget: str
     suite: str
@@ -145,12 +168,18 @@ class RunConfig:
     # The suite camera the demos are rendered from and the policy is evaluated with (None: the
     # suite's default). Part of the config hash: every method of a comparison sees one camera.
     camera: str | None = None
+    # Vision reliance measured during training; None: not measured (and left out of the JSON form,
+    # so records written before it keep their hash).
+    vision_probe: VisionProbeConfig | None = None
 
     def __post_init__(self):
         check_path_name(self.budget, "budget name")
         _at_least(self, demos=1, demo_seed=0)
         if self.demo_seed > MAX_SEED:
             raise ValueError(f"demo_seed must be at most {MAX_SEED}, got {self.demo_seed}")
+        if self.vision_probe is not None and self.vision_probe.demo_seed == self.demo_seed:
+            raise ValueError(f"vision_probe.demo_seed {self.demo_seed} is the training demos' demo_seed: the "
+                             "probe's windows must come from held-out demonstrations")
         if len(self.image_size) != 2 or min(self.image_size) < 8:
             raise ValueError(f"image_size must be [height, width], each at least 8, got {list(self.image_size)}")
 
@@ -161,6 +190,8 @@ class RunConfig:
         for key in EvalConfig.OMITTED_AT_DEFAULT:
             if values["eval"][key] == defaults[key]:
                 del values["eval"][key]
+        if values["vision_probe"] is None:
+            del values["vision_probe"]
         return values
 
     def hash(self) -> str:
@@ -176,11 +207,17 @@ class RunConfig:
             raise HarnessError(f"{where}: missing key(s) {', '.join(missing)}")
         values = {**values, "train": from_mapping(TrainConfig, values["train"], f"{where}: train"),
                   "eval": from_mapping(EvalConfig, values["eval"], f"{where}: eval"),
-                  "horizons": WindowSpec.from_budget(values["horizons"], f"{where}: horizons")}
+                  "horizons": WindowSpec.from_budget(values["horizons"], f"{where}: horizons"),
+                  "vision_probe": _vision_probe(values.get("vision_probe"), f"{where}: vision_probe")}
         return from_mapping(cls, values, where)
 
 
 LR_SCHEDULES = ("cosine", "one_cycle", "constant")
+
+
+def _vision_probe(block: Any, where: str) -> VisionProbeConfig | None:
+    """A `vision_probe:` block (absent or null: not measured)."""
+    return None if block is None else from_mapping(VisionProbeConfig, _mapping(block, where), where)
 
 
 def _at_least(config, **minimums: int) -> None:
@@ -325,9 +362,10 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
         train = from_mapping(TrainConfig, merged.pop("train"), f"{source}: train")
         evaluation = from_mapping(EvalConfig, merged.pop("eval"), f"{source}: eval")
         horizons = WindowSpec.from_budget(merged.pop("horizons"), source)
+        probe = _vision_probe(merged.pop("vision_probe", None), f"{source}: vision_probe")
         return from_mapping(RunConfig, {"budget": raw["name"], "suite": suite, "policy": policy, "train": train,
                                   "eval": evaluation, "horizons": horizons, "policy_options": policy_options,
-                                  **merged}, source)
+                                  "vision_probe": probe, **merged}, source)
     except KeyError as exc:
         raise HarnessError(f"{source}: missing section {exc}") from exc
     except TypeError as exc:

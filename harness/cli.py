@@ -19,7 +19,7 @@ from harness.atomic import ensure_output_dir
 from harness.devices import DEVICE_CHOICES, PRECISIONS, check_device_spec, resolve_device
 from harness.errors import HarnessError
 from harness.jobs import BACKENDS as BACKEND_NAMES
-from harness.suites.base import DEFAULT_BUDGET, TABLE1_POLICIES
+from harness.suites.base import DEFAULT_BUDGET, DEFAULT_POLICIES
 from harness.train.loggers import LOGGERS
 
 
@@ -276,11 +276,12 @@ def _run_defaults(suites: list) -> tuple[str, list[str]]:
     budgets = {s.config.default_budget for s in suites}
     policies = {tuple(s.config.default_policies) for s in suites}
     budget = budgets.pop() if len(budgets) == 1 else DEFAULT_BUDGET
-    return budget, list(policies.pop() if len(policies) == 1 else TABLE1_POLICIES)
+    return budget, list(policies.pop() if len(policies) == 1 else DEFAULT_POLICIES)
 
 
 def _default_policies_phrase(policies: list[str]) -> str:
-    return "the paper's Table 1 methods" if tuple(policies) == TABLE1_POLICIES else "the suite's comparison"
+    return ("the paper's Table 1 methods and the blind control" if tuple(policies) == DEFAULT_POLICIES
+            else "the suite's comparison")
 
 
 def _seeds(args: argparse.Namespace) -> list[int]:

@@ -6,6 +6,7 @@
         eval.jsonl           one line per evaluation during training (epoch, success rate, episodes,
                              seconds, cpu_seconds)
         train.jsonl          one line per epoch (loss, lr, seconds, cpu_seconds)
+        vision.jsonl         one line per vision-reliance probe (harness.evaluate.vision)
         checkpoints/latest.pt   resumable training state
         checkpoints/policy.pt   the final (EMA) weights that evaluation and analysis load
         eval_weights.pt      weights handed to evaluation worker processes
@@ -69,6 +70,47 @@ class Evaluation:
 
 
 @dataclass(frozen=True)
+class VisionReliance:
+    """One vision-reliance probe (harness.evaluate.vision) of a policy's weights (the EMA copy that is
+    evaluated), at one point of training."""
+
+    epoch: int
+    step: int
+    reliance: float  # mean over derangements of (shuffled - true) / true
+    reliance_std: float  # population std over the derangements
+    loss_true: float
+    loss_shuffled: float  # mean over derangements
+    windows: int
+    # Per denoising stage (H3DP: stage k conditions on f̂_k), the reliance of the windows whose sampled
+    # timestep falls in it; empty for a policy with one condition along the reverse process.
+    reliance_by_stage: tuple[float, ...] = ()
+    # The visual features' mean per-dimension std across the held-out frames, and that std over their
+    # root mean square (scale-free); None for a blind policy.
+    feature_std: float | None = None
+    feature_relative_std: float | None = None
+    seconds: float = 0.0  # what the probe cost, counted in the run's work like its epochs and evaluations
+    cpu_seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where an episode's task object starts (Suite.task_object_position), by the episode's seed."""
+
+    seed: int
+    object_position: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Layouts:
+    """Success by layout: the evaluation episodes' initial object positions, and the mean of the
+    training demonstrations' (a blind policy succeeds only near it)."""
+
+    demo_mean: tuple[float, ...]
+    demo_std: tuple[float, ...]
+    evaluation: tuple[Layout, ...]
+
+
+@dataclass(frozen=True)
 class RunTimings:
     seconds_this_session: float
     steps: int
@@ -125,6 +167,11 @@ class RunRecord:
     # The epoch each later session resumed from its checkpoint at (after a kill, a retry, Ctrl-C).
     resumed_at_epochs: list[int] = field(default_factory=list)
     parameters: int | None = None
+    # Vision reliance over training (empty where the budget measures none or the record predates it),
+    # and the held-out demonstrations it was measured on.
+    vision: list[VisionReliance] = field(default_factory=list)
+    vision_dataset: DatasetRef | None = None
+    layouts: Layouts | None = None  # None where the suite names no task object position
     timings: RunTimings | None = None
     weights: str | None = None
     error: str | None = None
@@ -133,6 +180,11 @@ class RunRecord:
     @property
     def finished_ok(self) -> bool:
         return self.status == "complete" and self.success_top_k is not None
+
+    @property
+    def vision_final(self) -> VisionReliance | None:
+        """The last probe of training (the final weights'), None where none was measured."""
+        return self.vision[-1] if self.vision else None
 
     def to_json(self) -> dict[str, Any]:
         """The flat JSON form of run.json (identity fields at the top level)."""
@@ -152,14 +204,25 @@ class RunRecord:
         check_keys(cls, {**rest, "identity": identity}, where)
         evaluations = rest.get("evaluations", [])
         timings = rest.get("timings")
+        vision_dataset, layouts = rest.get("vision_dataset"), rest.get("layouts")
         record = cls(**{**rest, "identity": identity,
                         "config": RunConfig.from_dict(rest["config"], f"{where}: config"),
                         "dataset": from_mapping(DatasetRef, rest["dataset"], f"{where}: dataset"),
                         "evaluations": [from_mapping(Evaluation, e, f"{where}: evaluations") for e in evaluations],
+                        "vision": [from_mapping(VisionReliance, v, f"{where}: vision") for v in rest.get("vision", [])],
+                        "vision_dataset": None if vision_dataset is None else
+                        from_mapping(DatasetRef, vision_dataset, f"{where}: vision_dataset"),
+                        "layouts": None if layouts is None else _layouts(layouts, f"{where}: layouts"),
                         "timings": None if timings is None else from_mapping(RunTimings, timings, f"{where}: timings")})
         if record.status not in STATUSES:
             raise HarnessError(f"{where}: status {record.status!r} is not one of {', '.join(STATUSES)}")
         return record
+
+
+def _layouts(values: Any, where: str) -> Layouts:
+    check_keys(Layouts, values, where)
+    evaluation = tuple(from_mapping(Layout, layout, f"{where}: evaluation") for layout in values["evaluation"])
+    return from_mapping(Layouts, {**values, "evaluation": evaluation}, where)
 
 
 class RunDir:
@@ -170,6 +233,7 @@ class RunDir:
         self.record_path = self.path / "run.json"
         self.eval_log = self.path / "eval.jsonl"
         self.train_log = self.path / "train.jsonl"
+        self.vision_log = self.path / "vision.jsonl"
         self.checkpoint = self.path / "checkpoints" / "latest.pt"
         self.weights = self.path / "checkpoints" / "policy.pt"
         self.eval_weights = self.path / "eval_weights.pt"

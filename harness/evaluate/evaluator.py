@@ -23,7 +23,7 @@ from harness.atomic import write_atomic
 from harness.budgets import RunConfig
 from harness.devices import egl_device_for_worker
 from harness.evaluate.executors import SYNC, ChunkActor, Execution, predict_chunks
-from harness.runs import RunDir
+from harness.runs import Layout, RunDir
 from harness.suites.base import Suite
 from harness.suites.rollout import EpisodeInProgress, run_episode
 
@@ -206,6 +206,21 @@ class Evaluator:
 
     def seeds(self, episodes: int) -> list[int]:
         return [seeding.eval_episode_seed(self.seed, i) for i in range(episodes)]
+
+    def layouts(self, episodes: int | None = None) -> list[Layout]:
+        """The task object's initial position in each evaluation episode (a layout is a function of
+        its seed: read off a reset of an env that does not render); empty where the suite names none."""
+        env = self.suite.make_env(self.task, render=False)
+        try:
+            layouts = []
+            for seed in self.seeds(self.config.eval.episodes if episodes is None else episodes):
+                position = self.suite.task_object_position(self.task, env.reset(seed)["state"])
+                if position is None:
+                    return []
+                layouts.append(Layout(seed, tuple(float(x) for x in position)))
+            return layouts
+        finally:
+            env.close()
 
     def evaluate(self, policy, episodes: int | None = None, video_dir: Path | None = None) -> EvalResult:
         """Roll out `policy` (its current weights) on the first `episodes` evaluation seeds."""

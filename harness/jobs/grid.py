@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from harness.budgets import RunConfig
-from harness.jobs.runner import demo_path
+from harness.jobs.runner import demo_path, held_out_config
 from harness.runs import RunDir, RunIdentity, finished_records, read_record
 from harness.suites.base import Suite
 
@@ -53,6 +53,12 @@ class TrainJob:
     def collect(self) -> CollectJob:
         return CollectJob(self.suite, self.task, self.config)
 
+    @property
+    def collect_held_out(self) -> CollectJob | None:
+        """The held-out demos its vision-reliance probe reads (None without a probe)."""
+        config = held_out_config(self.config)
+        return None if config is None else CollectJob(self.suite, self.task, config)
+
     def key(self, data_root: Path) -> str:
         return f"{self.config.hash()}:{self.collect.key(data_root)}"
 
@@ -66,7 +72,9 @@ class Grid:
         """One per dataset, in the order the training jobs need them."""
         unique: dict[str, CollectJob] = {}
         for job in self.train:
-            unique.setdefault(job.collect.key(data_root), job.collect)
+            for collect in (job.collect, job.collect_held_out):
+                if collect is not None:
+                    unique.setdefault(collect.key(data_root), collect)
         return list(unique.values())
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +23,7 @@ from harness.devices import device_name
 from harness.errors import HarnessError
 from harness.evaluate.metrics import top_k_for_suite, top_k_phrase, top_k_success
 from harness.locks import Lock
-from harness.runs import DatasetRef, Evaluation, RunDir, RunIdentity, RunRecord, RunTimings
+from harness.runs import DatasetRef, Evaluation, Layouts, RunDir, RunIdentity, RunRecord, RunTimings
 from harness.suites.base import Suite
 
 # Datasets up to this size are decoded into RAM for training; larger ones are read lazily.
@@ -61,6 +62,48 @@ def ensure_demos(suite: Suite, task: str, config: RunConfig, data_root: Path, pr
     if verify:
         dataset.verify()
     return dataset, verify
+
+
+def held_out_config(config: RunConfig) -> RunConfig | None:
+    """The config that names the vision probe's held-out demo store (its count and seed block)."""
+    probe = config.vision_probe
+    if probe is None:
+        return None
+    return dataclasses.replace(config, demos=probe.demos, demo_seed=probe.demo_seed, vision_probe=None)
+
+
+def vision_probe(suite: Suite, task: str, config: RunConfig, policy, data_root: Path, progress: bool, verify: bool,
+                 device) -> tuple[Callable, DatasetRef]:
+    """The run's vision-reliance probe: held-out demos of the task (collected once, like the training
+    demos, from the probe's own seed block) and the measurement on their fixed windows."""
+    from harness.evaluate.vision import HeldOutWindows, measure
+
+    probe = config.vision_probe
+    held_out, verified = ensure_demos(suite, task, held_out_config(config), data_root, progress, verify)
+    windows = HeldOutWindows.from_dataset(held_out, config.horizons, policy.obs_keys, probe)
+
+    def measure_vision(weights, epoch: int, step: int):
+        return measure(weights, windows, probe, epoch, step, device)
+
+    return measure_vision, dataset_ref(held_out, verified)
+
+
+def layouts(suite: Suite, task: str, dataset: DemoDataset, evaluator) -> Layouts | None:
+    """The evaluation episodes' object positions beside the training demonstrations' mean and std
+    (their first frames'); None where the suite names no task object."""
+    import numpy as np
+
+    starts = [dataset.episode_bounds(e)[0] for e in range(dataset.n_episodes)]
+    demos = [suite.task_object_position(task, dataset.read("state", s, s + 1)[0]) for s in starts]
+    if any(position is None for position in demos):
+        return None
+    demos = np.stack(demos)
+    return Layouts(tuple(demos.mean(0).tolist()), tuple(demos.std(0).tolist()), tuple(evaluator.layouts()))
+
+
+def dataset_ref(dataset: DemoDataset, verified: bool) -> DatasetRef:
+    return DatasetRef(str(dataset.path), dataset.content_hash, dataset.n_episodes, dataset.n_frames,
+                      dataset.attrs.get("expert_success_rate"), verified)
 
 
 def policy_source_hash(policy: str) -> str | None:
@@ -171,8 +214,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
     dataset, verified = ensure_demos(suite, task, config, data_root, progress, verify)
     record = RunRecord(
         identity=identity, group=suite.group_of(task), config=config, config_hash=config_hash,
-        dataset=DatasetRef(str(dataset.path), dataset.content_hash, dataset.n_episodes, dataset.n_frames,
-                           dataset.attrs.get("expert_success_rate"), verified),
+        dataset=dataset_ref(dataset, verified),
         suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
         **provenance.environment(), started=previous.started if previous else now(),
         resumed_at_epochs=list(previous.resumed_at_epochs) if previous else [],
@@ -191,7 +233,14 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         policy.fit_normalizer(stats)
         in_memory = dataset.load_into_memory(IN_MEMORY_BYTES)
         sampler = WindowSampler(dataset, config.horizons, policy.obs_keys)
+        probe, probe_epochs = None, ()
+        if config.vision_probe is not None:
+            probe, record.vision_dataset = vision_probe(suite, task, config, policy, data_root, progress, verify,
+                                                        device)
+            probe_epochs = tuple(config.vision_probe.epochs(config.train.epochs))
+            run_dir.write_record(record)
         evaluator = Evaluator(config, suite, task, context, seed, run_dir, device=str(device))
+        record.layouts = layouts(suite, task, dataset, evaluator)
         final_epoch = config.train.epochs
 
         def evaluate(eval_policy, epoch: int) -> dict[str, Any]:
@@ -200,7 +249,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
 
         trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress,
                           logger=open_logger(logger, run_dir, str(run_dir.path), config.to_dict()),
-                          config_hash=config_hash, device=device)
+                          config_hash=config_hash, device=device, probe=probe, probe_epochs=probe_epochs)
         state = trainer.fit()
         if trainer.resumed_at_epoch is not None:
             record.resumed_at_epochs.append(trainer.resumed_at_epoch)
@@ -212,8 +261,9 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
             setattr(record, key, value)
         record.status, record.finished = "complete", now()
         record.parameters = sum(p.numel() for p in policy.parameters())
+        record.vision = list(state.vision_history)
         evaluator.close()  # its workers, once reaped, count in this run's CPU time
-        histories = [state.train_history, state.eval_history]
+        histories = [state.train_history, state.eval_history, [dataclasses.asdict(v) for v in state.vision_history]]
         record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory,
                                     _cpu_seconds() - cpu_started, RunTimings.work_of(histories, "seconds"),
                                     RunTimings.work_of(histories, "cpu_seconds"))

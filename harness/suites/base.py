@@ -49,8 +49,11 @@ class CameraModel:
 
 
 # What `harness run` trains without --budget / --policies, unless a suite says otherwise: the
-# methods of the paper's Table 1, in its order, at the laptop budget.
+# methods of the paper's Table 1, in its order, and the blind control (DP on proprioception alone:
+# what a policy achieves without seeing), at the laptop budget.
 TABLE1_POLICIES = ("h3dp", "dp", "dp_depth", "dp3")
+BLIND_CONTROL = "dp-blind"
+DEFAULT_POLICIES = (*TABLE1_POLICIES, BLIND_CONTROL)
 DEFAULT_BUDGET = "cpu"
 SUCCESS_RULES = ("first", "final")
 
@@ -77,7 +80,7 @@ class SuiteConfig:
     simulator_options: dict[str, Any] = field(default_factory=dict)
     # What `harness run --suite <this>` trains when --budget / --policies are not given.
     default_budget: str = DEFAULT_BUDGET
-    default_policies: list[str] = field(default_factory=lambda: list(TABLE1_POLICIES))
+    default_policies: list[str] = field(default_factory=lambda: list(DEFAULT_POLICIES))
 
     def depth_range_for(self, camera: str | None) -> tuple[float, float]:
         """The layering depth range of a camera: its own `depth_range_m` (a camera placed
@@ -256,6 +259,12 @@ class Suite(abc.ABC):
     def episode_cap(self, task: str) -> int:
         """The protocol's episode cap of one task (the suite's, unless its tasks name their own)."""
         return self.config.max_episode_steps
+
+    def task_object_position(self, task: str, state: np.ndarray) -> np.ndarray | None:
+        """The task object's world position (m) in a state vector (an observation's `state`), for success
+        by layout: how far an episode's object lies from the demonstrations'. None where the suite
+        does not say."""
+        return None
 
     @abc.abstractmethod
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,

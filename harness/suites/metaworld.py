@@ -21,6 +21,9 @@ from harness.suites.mujoco_camera import MujocoSuiteEnv
 
 # The first 4 entries of Meta-World's observation: end-effector xyz and gripper opening.
 PROPRIO_DIM = 4
+# Then the first task object's position (each v3 env's _get_pos_objects: the button, the drawer handle,
+# the peg, the hammer...), before its quaternion.
+OBJECT_POSITION = slice(4, 7)
 
 
 def import_metaworld():
@@ -85,6 +88,9 @@ class MetaWorldSuite(Suite):
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("metaworld", "mujoco", "gymnasium")}
+
+    def task_object_position(self, task: str, state: np.ndarray) -> np.ndarray:
+        return np.asarray(state[OBJECT_POSITION], dtype=np.float64)
 
     def unavailable(self) -> str | None:
         try:

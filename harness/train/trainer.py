@@ -15,6 +15,7 @@ evaluation twice.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import random
 import time
 from collections.abc import Callable
@@ -31,6 +32,7 @@ from harness.budgets import TrainConfig
 from harness.data.sampler import WindowSampler
 from harness.devices import autocast, grad_scaler
 from harness.errors import HarnessError
+from harness.runs import VisionReliance
 from harness.train.loggers import NoLogger
 
 
@@ -96,22 +98,28 @@ class TrainState:
     step: int = 0
     train_history: list[dict[str, Any]] | None = None
     eval_history: list[dict[str, Any]] | None = None
+    vision_history: list[VisionReliance] | None = None
 
 
 EvaluateFn = Callable[[torch.nn.Module, int], dict[str, Any]]
+# (weights to probe, epoch, step) -> a vision-reliance measurement (harness.evaluate.vision.measure).
+ProbeFn = Callable[[torch.nn.Module, int, int], VisionReliance]
 
 
 class Trainer:
     def __init__(self, policy, sampler: WindowSampler, config: TrainConfig, run_dir, seed: int,
                  evaluate: EvaluateFn | None = None, progress: bool = True,
                  on_epoch_end: Callable[[int], None] | None = None, logger=None, config_hash: str = "",
-                 device: torch.device | str = "cpu"):
+                 device: torch.device | str = "cpu", probe: ProbeFn | None = None,
+                 probe_epochs: tuple[int, ...] = ()):
         self.device = torch.device(device)
         self.policy = policy.to(self.device)
         self.config = config
         self.run_dir = run_dir
         self.seed = seed
         self.evaluate = evaluate
+        self.probe = probe
+        self._probe_epochs = set(probe_epochs) if probe is not None else set()
         self.progress = progress
         self.on_epoch_end = on_epoch_end
         seed_everything(seed)
@@ -131,7 +139,7 @@ class Trainer:
             self.ema = EMAModel(policy.parameters(), decay=config.ema_max_decay, use_ema_warmup=True,
                                 power=config.ema_power)
         self.scaler = grad_scaler(self.device, config.precision)
-        self.state = TrainState(train_history=[], eval_history=[])
+        self.state = TrainState(train_history=[], eval_history=[], vision_history=[])
         self.data_wait_seconds = 0.0
         self.step_seconds = 0.0
         self.logger = logger or NoLogger()
@@ -171,6 +179,7 @@ class Trainer:
             "policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(), "ema": self.ema.state_dict() if self.ema else None,
             "train_history": self.state.train_history, "eval_history": self.state.eval_history,
+            "vision_history": [dataclasses.asdict(v) for v in self.state.vision_history],
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
                     "loader": self.loader.generator.get_state(),
                     "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
@@ -178,6 +187,8 @@ class Trainer:
         write_atomic(self.run_dir.checkpoint, lambda tmp: torch.save(payload, tmp))
         write_jsonl_atomic(self.run_dir.eval_log, self.state.eval_history)
         write_jsonl_atomic(self.run_dir.train_log, self.state.train_history)
+        if self.state.vision_history:
+            write_jsonl_atomic(self.run_dir.vision_log, [dataclasses.asdict(v) for v in self.state.vision_history])
 
     def load(self) -> bool:
         path = self.run_dir.checkpoint
@@ -211,8 +222,11 @@ class Trainer:
         np.random.set_state(payload["rng"]["numpy"])
         random.setstate(payload["rng"]["python"])
         self.loader.generator.set_state(payload["rng"]["loader"])
+        # Checkpoints written before the probe existed carry no vision history.
+        vision = [VisionReliance(**{**row, "reliance_by_stage": tuple(row["reliance_by_stage"])})
+                  for row in payload.get("vision_history", [])]
         self.state = TrainState(payload["epoch"], payload["step"], payload["train_history"],
-                                payload["eval_history"])
+                                payload["eval_history"], vision)
         return True
 
     # --- the loop -----------------------------------------------------------------------------
@@ -252,6 +266,13 @@ class Trainer:
     def _is_eval_epoch(self, epoch: int) -> bool:
         return epoch in self._evaluation_epochs
 
+    def _probe(self, epoch: int) -> str:
+        """Vision reliance of the evaluated weights at this epoch; the note the epoch's line ends with."""
+        probe = self.probe(self.eval_policy(), epoch, self.state.step)
+        self.state.vision_history.append(probe)
+        self.logger.log({"vision/reliance": probe.reliance, "vision/loss_true": probe.loss_true}, self.state.step)
+        return f", vision reliance {probe.reliance:+.3f} ± {probe.reliance_std:.3f}"
+
     def _evaluate(self, epoch: int, bar, note: str = "") -> None:
         result = self.evaluate(self.eval_policy(), epoch)
         self.state.eval_history.append({"epoch": epoch, "step": self.state.step, **result})
@@ -264,12 +285,19 @@ class Trainer:
         resumed = self.load()
         self.resumed_at_epoch = self.state.epoch if resumed else None
         done_epochs = {row["epoch"] for row in self.state.eval_history}
+        probed_epochs = {probe.epoch for probe in self.state.vision_history}
         with tqdm(total=self.total_steps, initial=self.state.step, desc="train", unit="step",
                   disable=not self.progress) as bar:
             if resumed:
                 bar.write(f"resumed from {self.run_dir.checkpoint} at epoch {self.state.epoch}")
+            # The untrained weights are probed only before the first epoch (a resumed run's are trained).
+            untrained = self.state.epoch == 0 and 0 in self._probe_epochs and 0 not in probed_epochs
+            note = self._probe(0) if untrained else ""
             if self.evaluate is not None and self.config.eval_untrained and 0 not in done_epochs:
-                self._evaluate(0, bar)
+                self._evaluate(0, bar, note)
+            elif note:
+                bar.write(f"epoch 0{note}")
+                self.save()
             for epoch in range(self.state.epoch + 1, self.config.epochs + 1):
                 if self._phase_of(epoch) != self.phase_index:
                     self._start_phase(self._phase_of(epoch))
@@ -284,10 +312,16 @@ class Trainer:
                 self.state.train_history.append(row)
                 self.logger.log({f"train/{key}": value for key, value in row.items()}, self.state.step)
                 self.state.epoch = epoch
+                note = f", loss {metrics['loss']:.4f}"
+                probed = epoch in self._probe_epochs
+                if probed:
+                    note += self._probe(epoch)
                 if self.evaluate is not None and self._is_eval_epoch(epoch) and epoch not in done_epochs:
-                    self._evaluate(epoch, bar, f", loss {metrics['loss']:.4f}")
-                elif epoch % self.config.checkpoint_every_epochs == 0 or epoch == self.config.epochs:
-                    self.save()
+                    self._evaluate(epoch, bar, note)
+                elif probed or epoch % self.config.checkpoint_every_epochs == 0 or epoch == self.config.epochs:
+                    if probed:
+                        bar.write(f"epoch {epoch}{note}")
+                    self.save()  # a probe, like an evaluation, is kept once done
                 if self.on_epoch_end is not None:
                     self.on_epoch_end(epoch)
         self.logger.close()

@@ -28,6 +28,9 @@ defaults:
     workers: 2
     max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
+  # Vision reliance (harness.evaluate.vision): the loss on 256 held-out windows of 5 demos from demo
+  # seed 9999 with true and with shuffled visual input, at epoch 0, with every evaluation and at the end.
+  vision_probe: {demos: 5, windows: 256, shuffles: 3, every_epochs: 5, batch_size: 64}
   diffusion:
     train_timesteps: 50
     inference_timesteps: 10

@@ -28,6 +28,9 @@ defaults:
     workers: 8
     max_episode_steps: null  # the suite's own cap
     videos: 2
+  # Not in the paper: vision reliance (harness.evaluate.vision) with every evaluation, on 512
+  # held-out windows of 10 demos from demo seed 9999.
+  vision_probe: {demos: 10, windows: 512, shuffles: 3, every_epochs: 200, batch_size: 128}
   diffusion:
     train_timesteps: 50
     inference_timesteps: 20

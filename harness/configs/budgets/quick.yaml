@@ -39,6 +39,8 @@ defaults:
     batch: 10
     # One evaluation is too few for the protocol's top-5 (it needs >= 10): its success rate.
     top_k: 1
+  # Vision reliance on held-out windows (harness.evaluate.vision): does each policy use its images?
+  vision_probe: {demos: 3, windows: 128, shuffles: 3, every_epochs: 11, batch_size: 64}
   diffusion:
     train_timesteps: 50
     inference_timesteps: 10

@@ -25,6 +25,8 @@ defaults:
     workers: 1
     max_episode_steps: 30
     videos: 1
+  # Vision reliance (harness.evaluate.vision) on a few held-out windows: the path, not a measurement.
+  vision_probe: {demos: 1, windows: 16, shuffles: 2, every_epochs: 5, batch_size: 16}
   diffusion:
     train_timesteps: 20
     inference_timesteps: 4
