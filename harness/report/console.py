@@ -1,5 +1,5 @@
 """What `harness run` ends with: a short table of just the runs it ran (method, success, the
-untrained floor, time), and where the LaTeX tables and the learning curves are."""
+untrained floor, vision reliance, time), and where the LaTeX tables and the learning curves are."""
 
 from __future__ import annotations
 
@@ -27,6 +27,9 @@ def ran_table(records: list[RunRecord]) -> str:
             "success (%)": f"{100 * record.success_top_k:.1f} ({phrase}"
                            + (")" if trained <= record.top_k else f" of {trained} evaluations)"),
             "untrained (%)": "—" if untrained is None else f"{100 * untrained:.0f}",
+            # Does it use its images? ~0: it acts from proprioception alone (harness.evaluate.vision).
+            "vision reliance": "—" if record.vision_final is None else
+            f"{record.vision_final.reliance:+.3f} ± {record.vision_final.reliance_std:.3f}",
             # The session that finished it: a run resumed after an interruption counts its last part only.
             "time (min, last session)": "—" if record.timings is None else
             f"{record.timings.seconds_this_session / 60:.1f}",

@@ -1,0 +1,128 @@
+"""Does each policy use its visual input? The report's vision-reliance table, the reliance panels
+beside the learning curves, and success by layout.
+
+Vision reliance (harness.evaluate.vision) is the relative rise of a policy's held-out loss when its
+visual input is shuffled across windows: ~0 for a policy that acts from proprioception alone,
+exactly 0 for the blind control. A comparison of visual representations counts only where each
+policy's reliance is clearly above 0.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness.atomic import write_atomic
+from harness.report.tables import ordered
+
+# Success by layout: the layouts of a task split into this many bins of distance from the demos' mean.
+LAYOUT_BINS = 4
+
+
+def final_reliance(vision: list) -> float:
+    """The reliance of a run's last probe (its final weights); NaN where it measured none."""
+    return vision[-1].reliance if vision else np.nan
+
+
+def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: our methods; per task, the final vision reliance (mean ± std over seeds) beside the
+    success it goes with; only runs that measured reliance."""
+    df = runs[(runs.suite == suite)].assign(reliance=lambda d: d.vision.map(final_reliance)).dropna(
+        subset=["reliance"])
+    tasks = list(dict.fromkeys(df.task))
+    cells, means = {}, {}
+    for (policy, budget, note), group in df.groupby(["policy", "budget", "note"], sort=False):
+        key = method_key(policy, budget, note)
+        cells[key], means[key] = {}, {}
+        for task in tasks:
+            runs_of_task = group[group.task == task]
+            if runs_of_task.empty:
+                continue
+            reliance, success = runs_of_task.reliance, runs_of_task.success
+            spread = f" ± {reliance.std(ddof=0):.3f}" if len(runs_of_task) > 1 else ""
+            cells[key][f"{task}: reliance"] = f"{reliance.mean():+.3f}{spread} (n={len(runs_of_task)})"
+            cells[key][f"{task}: success (%)"] = f"{success.mean():.1f}"
+            means[key][f"{task}: reliance"] = reliance.mean()
+            means[key][f"{task}: success (%)"] = success.mean()
+    rows = ordered(cells)
+    columns = [f"{task}: {what}" for task in tasks for what in ("reliance", "success (%)")]
+    cells_frame = pd.DataFrame.from_dict({k: cells[k] for k in rows}, orient="index").reindex(columns=columns)
+    means_frame = pd.DataFrame.from_dict({k: means[k] for k in rows}, orient="index").reindex(columns=columns)
+    return cells_frame.fillna("—"), means_frame
+
+
+def draw_reliance(ax, group: pd.DataFrame, style: dict, label: str) -> None:
+    """One method's reliance against training step on a task's panel: mean ± std over its seeds."""
+    curves = pd.DataFrame([{probe.step: probe.reliance for probe in vision} for vision in group.vision if vision])
+    if curves.empty:
+        return
+    curves = curves.sort_index(axis=1)
+    mean, std = curves.mean(), curves.std(ddof=0).fillna(0)
+    ax.plot(mean.index, mean.values, ms=4, mfc="none", label=label, **style)
+    ax.fill_between(mean.index, mean - std, mean + std, color=style["color"], alpha=0.2)
+
+
+def layout_success(run_path: str, layouts) -> pd.DataFrame:
+    """Per evaluation layout of one run: its distance from the demos' mean (cm) and its success rate
+    over the run's trained evaluations (every one of them runs the same layouts)."""
+    by_seed = {layout.seed: np.linalg.norm(np.subtract(layout.object_position, layouts.demo_mean))
+               for layout in layouts.evaluation}
+    outcomes: dict[int, list[bool]] = {}
+    log = Path(run_path) / "eval.jsonl"
+    for line in log.read_text(encoding="utf-8").splitlines() if log.exists() else []:
+        row = json.loads(line)
+        if row["epoch"] > 0:
+            for episode in row["episodes"]:
+                if episode["seed"] in by_seed:
+                    outcomes.setdefault(episode["seed"], []).append(bool(episode["success"]))
+    return pd.DataFrame([{"distance_cm": 100 * by_seed[seed], "success": 100 * float(np.mean(values))}
+                         for seed, values in outcomes.items()])
+
+
+def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, styles: dict) -> Path | None:
+    """Per task, each method's success against how far the episode's task object lies from the
+    training demonstrations' mean position: dots per (run, layout), a line through the binned means.
+    None when no run of the suite recorded its layouts."""
+    df = runs[(runs.suite == suite) & runs.layouts.notna()]
+    if df.empty:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(dict.fromkeys(df.task))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.0 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes.flat, tasks, strict=True):
+        of_task = df[df.task == task]
+        points = {method_key(*key): pd.concat([layout_success(row.path, row.layouts) for row in group.itertuples()])
+                  for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
+        distances = pd.concat(points.values()).distance_cm
+        edges = np.unique(np.quantile(distances, np.linspace(0, 1, LAYOUT_BINS + 1)))
+        for key in ordered(points):
+            label = key.label()
+            frame = points[key]
+            style = styles.get(label, {"color": "grey", "marker": "o", "ls": "-"})
+            ax.scatter(frame.distance_cm, frame.success, s=8, alpha=0.25, color=style["color"])
+            bins = pd.cut(frame.distance_cm, edges, include_lowest=True)
+            binned = frame.groupby(bins, observed=True).agg(distance=("distance_cm", "mean"),
+                                                            success=("success", "mean"))
+            ax.plot(binned.distance, binned.success, ms=5, mfc="none", label=label, **style)
+        ax.set_title(task)
+        ax.set_xlabel("task object's distance from the demos' mean position (cm)")
+        ax.set_ylabel("success (%)")
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+    handles = {h.get_label(): h for ax in axes.flat for h in ax.get_lines()}
+    fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(3, len(handles)), fontsize=8,
+               frameon=False)
+    fig.suptitle(f"{suite}: success by layout (dots: a run's layout over its trained evaluations; lines: "
+                 f"{LAYOUT_BINS} distance bins)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.08 + 0.04 * ((len(handles) - 1) // 3), 1, 1))
+    path = out / f"success_by_layout_{suite}.png"
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))
+    plt.close(fig)
+    return path
