@@ -84,3 +84,18 @@ def rendered_and_ray_cast_depths(env, depth, n=300, seed=0, visible_groups=(0, 1
     rng = np.random.default_rng(seed)
     pixels = np.stack([rng.integers(2, width - 2, n), rng.integers(2, height - 2, n)], axis=1)
     return depth[pixels[:, 1], pixels[:, 0]], ray_depths(env, env.camera_model(), pixels, visible_groups)
+
+
+def copy_run_as_current_code(source, destination):
+    """A committed run directory copied as if this checkout's policy code had trained it (today's
+    policy-files hash stamped into its record): the report's tests pin the report's rules, whatever
+    the policy files became after the committed study ran (which marks its rows `older code`)."""
+    import json
+    import shutil
+
+    from harness.jobs.runner import policy_source_hash
+
+    shutil.copytree(source, destination)
+    path = destination / "run.json"
+    record = json.loads(path.read_text())
+    path.write_text(json.dumps({**record, "policy_source_hash": policy_source_hash(record["policy"])}))

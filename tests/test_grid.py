@@ -119,18 +119,20 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     proc = harness(*SMOKE_TWO_SEEDS, "--seeds", "3", "--out", str(copy), "--data", str(data), "--dry-run")
     output = proc.communicate(timeout=120)[0]
     assert proc.returncode == 0, output
-    assert "3 training jobs (2 done, 0 to resume, 1 new, 0 held by another config); 1 datasets (0 to collect)" in output
+    # The training demos and the vision probe's held-out ones, both collected by the first grid.
+    assert "3 training jobs (2 done, 0 to resume, 1 new, 0 held by another config); 2 datasets (0 to collect)" in output
     assert "dp @ smoke: 1 job(s) to run" in output and "2 finished run(s) here" in output
     assert not run_dir(copy, 2).exists()
     proc = harness("run", "--suite", "all", "--seeds", "3", "--budget", "paper", "--out", str(tmp_path / "none"),
                    "--dry-run")
     output = proc.communicate(timeout=120)[0]
-    # The headline command plans the paper's Table 1 methods: 4 policies x 3 seeds x (21 Meta-World
-    # tasks + ManiSkill's PickCube and PegInsertionSide at two success levels).
-    assert proc.returncode == 0 and "288 training jobs" in output, output
+    # The headline command plans the paper's Table 1 methods and the blind control: 5 policies x 3 seeds
+    # x (21 Meta-World tasks + ManiSkill's PickCube and PegInsertionSide at two success levels).
+    assert proc.returncode == 0 and "360 training jobs" in output, output
     # no demos yet: the step count is a guess, and says so
     assert "steps each (guessing 100 frames a demo until its demos exist)" in output
-    assert output.startswith("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods")
+    assert output.startswith("policies: h3dp,dp,dp_depth,dp3,dp-blind (default: the paper's Table 1 methods and "
+                             "the blind control")
     # ManiSkill's tasks that cannot run here stay listed, each with its reason.
     assert "skipped: task maniskill/Hang: a ManiSkill2 soft-body task" in output
     assert "skipped: task maniskill/TurnFaucet: " in output  # its assets (an online download), or its expert

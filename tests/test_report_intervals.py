@@ -12,6 +12,7 @@ import pytest
 from harness.cli import main
 from harness.report import intervals
 from harness.report.write import _method_of, method_key
+from tests.helpers import copy_run_as_current_code
 
 pytest.importorskip("rliable")
 
@@ -151,7 +152,9 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
     for policy in ("dp", "dp3"):
         for task_dir in (ROOT / "results" / "runs" / "metaworld").iterdir():
             if (task_dir / policy).exists():
-                shutil.copytree(task_dir / policy, only / "metaworld" / task_dir.name / policy)
+                for seed_dir in sorted((task_dir / policy / "cpu").glob("seed_*")):
+                    destination = only / "metaworld" / task_dir.name / policy / "cpu" / seed_dir.name
+                    copy_run_as_current_code(seed_dir, destination)
     assert main(["report", "--runs", str(only), "--out", str(tmp_path / "r2"), "--ci", "--table", "per_task"]) == 0
     intervals_md = (tmp_path / "r2" / "intervals_metaworld.md").read_text()
     for label, policy in (("DP", "dp"), ("DP3", "dp3")):
@@ -185,7 +188,7 @@ def test_older_code_rows_enter_the_intervals_only_when_asked(tmp_path, capsys):
     runs = tmp_path / "runs" / "metaworld" / "button-press-topdown"
     for policy in ("dp", "dp3"):
         for seed in (0, 1):
-            shutil.copytree(source / policy / "cpu" / f"seed_{seed}", runs / policy / "cpu" / f"seed_{seed}")
+            copy_run_as_current_code(source / policy / "cpu" / f"seed_{seed}", runs / policy / "cpu" / f"seed_{seed}")
     for seed in (0, 1):  # DP3's code, as if it had changed since
         path = runs / "dp3" / "cpu" / f"seed_{seed}" / "run.json"
         path.write_text(json.dumps({**json.loads(path.read_text()), "policy_source_hash": "0" * 64}))
@@ -234,9 +237,9 @@ def test_a_seed_copied_twice_under_one_runs_root_counts_once(tmp_path, capsys):
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
     for seed in (0, 1):
-        shutil.copytree(source / f"seed_{seed}", tmp_path / "a" / "metaworld" / "bpt" / f"seed_{seed}")
+        copy_run_as_current_code(source / f"seed_{seed}", tmp_path / "a" / "metaworld" / "bpt" / f"seed_{seed}")
     copy = tmp_path / "b" / "seed_1_again"
-    shutil.copytree(source / "seed_1", copy)
+    copy_run_as_current_code(source / "seed_1", copy)
     record = json.loads((copy / "run.json").read_text())
     record.update(started="2999-01-01T00:00:00+00:00", success_top_k=0.0)  # the later run of seed 1
     (copy / "run.json").write_text(json.dumps(record))
@@ -287,7 +290,8 @@ def test_the_current_codes_tasks_pick_the_intervals_and_every_row_or_run_left_ou
     for task, policy, seed in [("button-press-topdown", "dp", 0), ("button-press-topdown", "dp", 1),
                                ("drawer-open", "dp", 0), ("button-press-topdown", "dp3", 0),
                                ("button-press-topdown", "dp3", 1), ("button-press-topdown", "dp_depth", 0)]:
-        shutil.copytree(source / task / policy / "cpu" / f"seed_{seed}", runs / task / policy / "cpu" / f"seed_{seed}")
+        copy_run_as_current_code(source / task / policy / "cpu" / f"seed_{seed}",
+                                 runs / task / policy / "cpu" / f"seed_{seed}")
     for seed in (0, 1):  # DP3's code, as if it had changed since
         path = runs / "button-press-topdown" / "dp3" / "cpu" / f"seed_{seed}" / "run.json"
         path.write_text(json.dumps({**json.loads(path.read_text()), "policy_source_hash": "0" * 64}))
@@ -311,7 +315,8 @@ def test_the_current_codes_tasks_pick_the_intervals_and_every_row_or_run_left_ou
                  "--table", "per_task"]) == 0
     assert "metaworld intervals: left out DP3 (older code " in capsys.readouterr().out
     shutil.rmtree(runs / "drawer-open")  # DP alone now lacks no task; add one only DP3 (current here) ran
-    shutil.copytree(source / "drawer-open" / "dp3" / "cpu" / "seed_0", runs / "drawer-open" / "dp3" / "cpu" / "seed_0")
+    copy_run_as_current_code(source / "drawer-open" / "dp3" / "cpu" / "seed_0",
+                             runs / "drawer-open" / "dp3" / "cpu" / "seed_0")
     assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "c"), "--ci",
                  "--table", "per_task"]) == 0
     assert "metaworld intervals: left out task drawer-open: no run of DP [ours, cpu]" in capsys.readouterr().out

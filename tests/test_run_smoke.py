@@ -14,9 +14,33 @@ pytestmark = pytest.mark.sim
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("smoke")
-    rc = main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp,dp_depth", "--out", str(root / "runs"),
-               "--data", str(root / "data"), "--quiet"])
+    rc = main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp,dp_depth,dp-blind",
+               "--out", str(root / "runs"), "--data", str(root / "data"), "--quiet"])
     return rc, root
+
+
+def test_runs_record_vision_reliance_and_layouts(smoke_run):
+    """Every run probes vision reliance on held-out demos (epochs 0, 5 and 10 at the smoke budget),
+    the blind control's is exactly 0, and the evaluation layouts sit beside the demos' mean."""
+    from harness.runs import read_record
+
+    rc, root = smoke_run
+    assert rc == 0
+    records = {policy: read_record(root / "runs" / "smoke" / "button-press-topdown" / policy / "smoke" / "seed_0"
+                                   / "run.json") for policy in ("dp", "dp_depth", "dp-blind")}
+    for policy, record in records.items():
+        assert [probe.epoch for probe in record.vision] == [0, 5, 10], policy
+        held_out, training = record.vision_dataset, record.dataset
+        assert held_out.content_hash != training.content_hash and "seed9999" in held_out.path
+        layouts = record.layouts
+        assert [layout.seed for layout in layouts.evaluation] == [1_000_000_000, 1_000_000_001]
+        assert len(layouts.demo_mean) == 3 and all(len(lay.object_position) == 3 for lay in layouts.evaluation)
+    assert all(probe.reliance == 0.0 and probe.feature_std is None for probe in records["dp-blind"].vision)
+    assert all(probe.feature_std > 0 for probe in records["dp"].vision)
+    report = root / "runs" / "report"
+    table = (report / "vision_smoke.md").read_text()
+    assert "| DP (blind: proprioception only) [ours, smoke] | +0.000 (n=1) |" in table
+    assert (report / "success_by_layout_smoke.png").exists()
 
 
 def test_run_writes_complete_records(smoke_run):
@@ -59,7 +83,7 @@ def test_rerun_skips_completed_runs(smoke_run, capsys):
     assert record_path.read_text() == before
     # It ends with what ran: the run's row (method, task, seed, success, floor, time) and the files.
     what_ran = out.split("what ran", 1)[1]
-    assert ("| method | task | seed | success (%) | untrained (%) | time (min, last session) "
+    assert ("| method | task | seed | success (%) | untrained (%) | vision reliance | time (min, last session) "
             "| CPU (min, last session) |") in what_ran
     assert "| DP [ours, smoke] | button-press-topdown | 0 |" in what_ran
     assert f"tables: {root / 'runs' / 'report' / 'tables.tex'}" in what_ran
@@ -67,16 +91,17 @@ def test_rerun_skips_completed_runs(smoke_run, capsys):
 
 
 def test_without_flags_run_compares_the_suites_methods_at_its_budget(capsys):
-    """`harness run --suite smoke` is the first command: H3DP vs DP at the `quick` budget; every
-    other suite runs the paper's Table 1 methods at the `cpu` budget. Both say so first."""
+    """`harness run --suite smoke` is the first command: H3DP vs DP beside the blind control at the
+    `quick` budget; every other suite runs the paper's Table 1 methods and the blind control at the
+    `cpu` budget. Both say so first."""
     assert main(["run", "--suite", "smoke", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == "policies: h3dp,dp (default: the suite's comparison; --policies to choose)"
+    assert lines[0] == "policies: h3dp,dp,dp-blind (default: the suite's comparison; --policies to choose)"
     assert lines[1].startswith("budget: quick (default")
     assert main(["run", "--suite", "metaworld", "--tasks", "reach", "--dry-run"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0] == ("policies: h3dp,dp,dp_depth,dp3 (default: the paper's Table 1 methods; "
-                        "--policies to choose)")
+    assert lines[0] == ("policies: h3dp,dp,dp_depth,dp3,dp-blind (default: the paper's Table 1 methods and "
+                        "the blind control; --policies to choose)")
     assert lines[1].startswith("budget: cpu (default")
 
 
@@ -84,7 +109,7 @@ def test_corrupt_dataset_is_a_clear_error_and_nothing_is_lost(smoke_run, tmp_pat
     _, root = smoke_run
     data = tmp_path / "data"
     shutil.copytree(root / "data", data)
-    dataset = next(data.rglob("*.zarr"))
+    dataset = next(data.rglob("*_seed0_*.zarr"))  # the training demos (seed9999: the held-out ones)
     shutil.rmtree(dataset / "meta" / "episode_ends")
     files_before = sorted(p.relative_to(data) for p in data.rglob("*"))
     rc = main(["train", "--suite", "smoke", "--task", "button-press-topdown", "--policy", "dp", "--budget", "smoke",
@@ -100,7 +125,7 @@ def test_demos_that_cannot_be_had_fail_each_run_without_a_second_try(smoke_run, 
     _, root = smoke_run
     data = tmp_path / "data"
     shutil.copytree(root / "data", data)
-    dataset = next(data.rglob("*.zarr"))
+    dataset = next(data.rglob("*_seed0_*.zarr"))  # the training demos (seed9999: the held-out ones)
     shutil.rmtree(dataset / "meta" / "episode_ends")
     rc = main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp,dp_depth", "--out",
                str(tmp_path / "runs"), "--data", str(data), "--quiet"])
@@ -258,8 +283,9 @@ def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
     # the session's, and never more; its wall time is within the session's.
     evaluations = [json.loads(line) for line in (run.parent / "eval.jsonl").read_text().splitlines()]
     epochs = [json.loads(line) for line in (run.parent / "train.jsonl").read_text().splitlines()]
-    assert all(row["seconds"] > 0 and row["cpu_seconds"] > 0 for row in evaluations + epochs)
-    assert timings["work_cpu_seconds"] == pytest.approx(sum(r["cpu_seconds"] for r in evaluations + epochs))
+    probes = [json.loads(line) for line in (run.parent / "vision.jsonl").read_text().splitlines()]
+    assert all(row["seconds"] > 0 and row["cpu_seconds"] > 0 for row in evaluations + epochs + probes)
+    assert timings["work_cpu_seconds"] == pytest.approx(sum(r["cpu_seconds"] for r in evaluations + epochs + probes))
     assert 0.9 * children < timings["work_cpu_seconds"] <= recorded
     assert 0 < timings["work_seconds"] <= timings["seconds_this_session"]
 
