@@ -1,5 +1,6 @@
 # Meta-World's button-press-topdown alone: `harness run --suite smoke`, the first command, compares
-# H3DP with DP at the `quick` budget (minutes on a laptop); `--budget smoke` is the one-minute
+# H3DP with DP at the `quick` budget (minutes on a laptop), beside the blind control (DP on
+# proprioception alone: what acting without seeing achieves); `--budget smoke` is the one-minute
 # plumbing check the tests use.
 extends: metaworld
 name: smoke
@@ -7,4 +8,4 @@ groups:
   smoke: [button-press-topdown]
 paper_groups: [smoke]
 default_budget: quick
-default_policies: [h3dp, dp]
+default_policies: [h3dp, dp, dp-blind]
