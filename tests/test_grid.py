@@ -141,3 +141,9 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     # Adroit's RL experts are trained here, not shipped: until they are, the suite says so and is skipped.
     assert "skipped: suite adroit (3 tasks): 3 of its tasks lack an expert here (door, hammer, pen)" in output
     assert not (tmp_path / "none").exists()
+    # A fresh results root estimates from the repository's committed records of the same policy and budget.
+    proc = harness("run", "--suite", "metaworld", "--tasks", "button-press-topdown", "--policies", "dp",
+                   "--budget", "cpu", "--out", str(tmp_path / "none"), "--dry-run")
+    output = proc.communicate(timeout=120)[0]
+    assert proc.returncode == 0 and "committed run(s) in results/runs, measured where they ran)" in output, output
+    assert "estimated: " in output and "no time estimate yet" not in output

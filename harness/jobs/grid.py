@@ -17,6 +17,7 @@ from typing import Any
 
 from harness.budgets import RunConfig
 from harness.jobs.runner import demo_path, held_out_config
+from harness.provenance import REPO_ROOT
 from harness.runs import RunDir, RunIdentity, finished_records, read_record
 from harness.suites.base import Suite
 
@@ -102,14 +103,29 @@ class CostEstimate:
     source: str
 
 
+# The repository's committed run records: where a results root has no finished run of a policy at a
+# budget yet (a fresh clone), the dry run's estimate falls back on these, and says so.
+COMMITTED_RUNS = REPO_ROOT / "results" / "runs"
+
+
+def measured_seconds_per_step(root: Path) -> dict[tuple[str, str], list[float]]:
+    """Per (policy, budget), the wall seconds per optimiser step of each finished run under `root`
+    (its work over every session where recorded, else its last session)."""
+    measured: dict[tuple[str, str], list[float]] = defaultdict(list)
+    for record, _ in finished_records(root) if Path(root).exists() else []:
+        timings = record.timings
+        if timings is not None and timings.steps:
+            seconds = timings.work_seconds if timings.work_seconds is not None else timings.seconds_this_session
+            measured[(record.identity.policy, record.identity.budget)].append(seconds / timings.steps)
+    return measured
+
+
 def estimate_costs(grid: Grid, out_root: Path, data_root: Path) -> dict[tuple[str, str], CostEstimate]:
     """Per (policy, budget): optimiser steps from the budget (epochs x batches of the demos) and wall
-    seconds per run from this results root's finished runs of that policy and budget, if any."""
-    measured: dict[tuple[str, str], list[tuple[float, int]]] = defaultdict(list)
-    for record, _ in finished_records(out_root) if Path(out_root).exists() else []:
-        if record.timings is not None and record.timings.steps:
-            measured[(record.identity.policy, record.identity.budget)].append(
-                (record.timings.seconds_this_session, record.timings.steps))
+    seconds per run from this results root's finished runs of that policy and budget, else from the
+    repository's committed records of them, if any."""
+    here = measured_seconds_per_step(out_root)
+    committed = measured_seconds_per_step(COMMITTED_RUNS) if Path(out_root).resolve() != COMMITTED_RUNS else {}
     estimates = {}
     for job in grid.train:
         key = (job.config.policy, job.config.budget)
@@ -122,10 +138,12 @@ def estimate_costs(grid: Grid, out_root: Path, data_root: Path) -> dict[tuple[st
                                                else FRAMES_PER_DEMO_GUESS)
         guessed = not cached and not full_length
         steps = job.config.train.epochs * math.ceil(frames / job.config.train.batch_size)
-        if measured.get(key):
-            seconds_per_step = statistics.median(s / n for s, n in measured[key])
-            estimates[key] = CostEstimate(steps, guessed, steps * seconds_per_step,
-                                          f"{len(measured[key])} finished run(s) here")
+        if here.get(key):
+            estimates[key] = CostEstimate(steps, guessed, steps * statistics.median(here[key]),
+                                          f"{len(here[key])} finished run(s) here")
+        elif committed.get(key):
+            source = f"{len(committed[key])} committed run(s) in results/runs, measured where they ran"
+            estimates[key] = CostEstimate(steps, guessed, steps * statistics.median(committed[key]), source)
         else:
             estimates[key] = CostEstimate(steps, guessed, None, "no finished run of this policy at this budget yet")
     return estimates
