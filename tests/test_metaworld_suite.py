@@ -103,3 +103,25 @@ def test_unknown_task_and_camera(metaworld_suite):
         metaworld_suite.make_env("no-such-task")
     with pytest.raises(HarnessError, match="unknown camera"):
         metaworld_suite.make_env("reach", camera="nope")
+
+
+def test_an_env_asked_for_no_image_skips_rendering_and_steps_the_same(metaworld_suite):
+    """A blind policy's evaluation env renders nothing (until an episode is recorded for its video),
+    and its episodes are the same as a rendering env's: rendering never touches the physics."""
+    rendering = metaworld_suite.make_env("button-press-topdown", image_size=(32, 32))
+    blind = metaworld_suite.make_env("button-press-topdown", image_size=(32, 32))
+    try:
+        blind.observe_only(("proprio",))
+        rng = np.random.default_rng(0)
+        seen, unseen = rendering.reset(11), blind.reset(11)
+        assert "rgb" in seen and "rgb" not in unseen and "depth" not in unseen
+        for _ in range(20):
+            action = rng.uniform(-1, 1, 4)
+            seen, _, _ = rendering.step(action)
+            unseen, _, _ = blind.step(action)
+            np.testing.assert_array_equal(seen["state"], unseen["state"])
+        blind.observe_only(("proprio", "rgb"))  # an episode recorded for its video
+        assert blind.reset(11)["rgb"].shape == (32, 32, 3)
+    finally:
+        rendering.close()
+        blind.close()

@@ -121,6 +121,7 @@ def _run_episodes(envs: list, policy, config: RunConfig, seeds: list[int], video
     for index, seed in enumerate(seeds):
         actor.reset()
         record = ("rgb",) if video_dir and index < videos else ()
+        envs[0].observe_only((*policy.obs_keys, *record))  # a blind policy's env renders only for its videos
         started = time.perf_counter()
         with episode_rng(seed, device):  # around close() too: an asynchronous actor's thread draws until then
             try:
@@ -146,9 +147,11 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
         actors = [ChunkActor(policy, config.horizons, SYNC, device) for _ in group]
         for actor in actors:
             actor.reset()
-        running = [EpisodeInProgress(env, seed, max_steps=config.eval.max_episode_steps,
-                                     record=("rgb",) if video_dir and first + i < videos else ())
-                   for i, (env, seed) in enumerate(zip(envs, group, strict=False))]  # a last group may be smaller
+        records = [("rgb",) if video_dir and first + i < videos else () for i in range(len(group))]
+        for env, record in zip(envs, records, strict=False):  # a blind policy's envs render only for its videos
+            env.observe_only((*policy.obs_keys, *record))
+        running = [EpisodeInProgress(env, seed, max_steps=config.eval.max_episode_steps, record=record)
+                   for env, seed, record in zip(envs, group, records, strict=False)]  # a last group may be smaller
         started = time.perf_counter()
         seconds = [0.0] * len(group)
         with episode_rng(group[0], device):  # the caller's stream (training's) is given back afterwards

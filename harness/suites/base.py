@@ -198,10 +198,17 @@ class RenderingSuiteEnv(SuiteEnv):
         cannot tell."""
         return None
 
+    # False after `observe_only` with no image key: a MuJoCo env then skips rendering (a blind
+    # policy's evaluation), until a call with one (an episode recorded for its video).
+    _frames_wanted = True
+
     def observe_only(self, keys: tuple[str, ...]) -> None:
         # Farthest-point sampling of two clouds is ~2 ms of a ~30 ms step on a CPU.
-        if self._point_clouds is not None and not set(keys) & set(self._point_clouds.keys()):
+        clouds = set(self._point_clouds.keys()) if self._point_clouds is not None else set()
+        if clouds and not set(keys) & clouds:
             self._point_clouds = None
+        # Rendering is ~18 ms of a ~29 ms Meta-World step at 84x84 under llvmpipe.
+        self._frames_wanted = bool(set(keys) & ({"rgb", "depth"} | clouds))
 
 
 class Suite(abc.ABC):

@@ -166,8 +166,9 @@ class MujocoSuiteEnv(RenderingSuiteEnv):
         return self._data
 
     def _with_frame(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        """obs plus the current frame (rgb, depth, point clouds) when the env renders."""
-        if self._renderer is None:
+        """obs plus the current frame (rgb, depth, point clouds) when the env renders and its caller
+        reads a frame (`observe_only`)."""
+        if self._renderer is None or not self._frames_wanted:
             return obs
         rgb, depth = self._renderer.render()
         depth[depth > self._max_depth] = 0.0
