@@ -58,6 +58,17 @@ class WindowSpec:
 
 
 @dataclass(frozen=True)
+class TrainingPhase:
+    """One phase of a policy trained in phases (CARP: its tokenizer, then its transformer)."""
+
+    name: str
+    epochs: int
+
+    def __post_init__(self):
+        _at_least(self, epochs=1)
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     epochs: int
     batch_size: int
@@ -76,15 +87,15 @@ class TrainConfig:
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
     # Policies trained in phases (CARP: tokenizer, then transformer) list them in order, each
-    # {name, epochs}; `epochs` is then their sum. Empty: one phase of `epochs`.
-    phases: tuple[dict[str, Any], ...] = ()
+    # {name, epochs} in the budget; `epochs` is then their sum. Empty: one phase of `epochs`.
+    phases: tuple[TrainingPhase, ...] = ()
     # Autocast precision of the forward pass (fp32 | bf16 | fp16); weights, loss and EMA stay fp32.
     precision: str = "fp32"
 
     def evaluation_epochs(self) -> list[int]:
         """The epochs evaluated during training (epoch 0, the untrained floor, aside): every
         `eval_every_epochs` and the last, within the last phase (earlier phases cannot act yet)."""
-        first = self.epochs - int(self.phases[-1]["epochs"]) + 1 if self.phases else 1
+        first = self.epochs - self.phases[-1].epochs + 1 if self.phases else 1
         return [e for e in range(first, self.epochs + 1) if e % self.eval_every_epochs == 0 or e == self.epochs]
 
     def __post_init__(self):
@@ -97,10 +108,7 @@ class TrainConfig:
             raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {', '.join(LR_SCHEDULES)}, got {self.lr_schedule!r}")
-        for phase in self.phases:
-            if not isinstance(phase, dict) or set(phase) != {"name", "epochs"}:
-                raise HarnessError(f"train.phases: each phase needs exactly `name` and `epochs`, got {phase!r}")
-        if self.phases and sum(int(p["epochs"]) for p in self.phases) != self.epochs:
+        if self.phases and sum(p.epochs for p in self.phases) != self.epochs:
             raise HarnessError("train.epochs must equal the sum of train.phases' epochs")
 
 
@@ -205,7 +213,7 @@ class RunConfig:
         missing = [key for key in ("train", "eval", "horizons") if key not in values]
         if missing:
             raise HarnessError(f"{where}: missing key(s) {', '.join(missing)}")
-        values = {**values, "train": from_mapping(TrainConfig, values["train"], f"{where}: train"),
+        values = {**values, "train": train_config(values["train"], f"{where}: train"),
                   "eval": from_mapping(EvalConfig, values["eval"], f"{where}: eval"),
                   "horizons": WindowSpec.from_budget(values["horizons"], f"{where}: horizons"),
                   "vision_probe": _vision_probe(values.get("vision_probe"), f"{where}: vision_probe")}
@@ -213,6 +221,18 @@ class RunConfig:
 
 
 LR_SCHEDULES = ("cosine", "one_cycle", "constant")
+
+
+def train_config(block: Any, where: str) -> TrainConfig:
+    """A budget's (or a record's) `train:` block, its `phases` as TrainingPhases."""
+    block = _mapping(block, where)
+    return from_mapping(TrainConfig, {**block, "phases": _phases(block.get("phases", ()), where)}, where)
+
+
+def _phases(phases: Any, where: str) -> tuple[TrainingPhase, ...]:
+    if not isinstance(phases, (list, tuple)):
+        raise HarnessError(f"{where}: phases should be a list, got {type(phases).__name__}")
+    return tuple(from_mapping(TrainingPhase, phase, f"{where}: phases[{i}]") for i, phase in enumerate(phases))
 
 
 def _vision_probe(block: Any, where: str) -> VisionProbeConfig | None:
@@ -352,14 +372,15 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
     if policy_train:
         merged["train"] = {**merged["train"], **policy_train}
         if policy_train.get("phases"):
-            merged["train"]["epochs"] = sum(int(p["epochs"]) for p in policy_train["phases"])
+            phases = _phases(policy_train["phases"], f"{source}: policy_train.{base}")
+            merged["train"]["epochs"] = sum(phase.epochs for phase in phases)
     budget_policies = merged.pop("policies", None)
     policy_options = _policy_block(budget_policies, policy, f"{source}: policies")
     if variant is not None:
         policy_options = {**_policy_block(budget_policies, variant["policy"], f"{source}: policies"),
                           **variant.get("options", {})}
     try:
-        train = from_mapping(TrainConfig, merged.pop("train"), f"{source}: train")
+        train = train_config(merged.pop("train"), f"{source}: train")
         evaluation = from_mapping(EvalConfig, merged.pop("eval"), f"{source}: eval")
         horizons = WindowSpec.from_budget(merged.pop("horizons"), source)
         probe = _vision_probe(merged.pop("vision_probe", None), f"{source}: vision_probe")

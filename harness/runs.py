@@ -32,6 +32,7 @@ from harness.atomic import now, write_json_atomic
 from harness.budgets import RunConfig
 from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping
+from harness.suites.base import SuiteConfig
 
 STATUSES = ("running", "complete", "failed", "interrupted")
 
@@ -64,9 +65,109 @@ class DatasetRef:
 
 
 @dataclass(frozen=True)
+class EpisodeResult:
+    """One closed-loop evaluation episode."""
+
+    seed: int
+    success: bool
+    length: int  # environment steps it ran
+    steps_per_second: float
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """What one evaluation of a policy's weights found (the evaluator's answer; `harness eval` writes
+    it with its settings as eval_<N>[_<mode>].json)."""
+
+    success_rate: float
+    episodes: tuple[EpisodeResult, ...] = ()
+    # What the evaluation cost: its wall seconds, and the CPU seconds of this process and of its
+    # workers since their last evaluation (a new worker's start-up included).
+    seconds: float | None = None
+    cpu_seconds: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "episodes": [dataclasses.asdict(e) for e in self.episodes]}
+
+    @classmethod
+    def from_json(cls, values: Any, where: str) -> EvalResult:
+        check_keys(cls, values, where)
+        episodes = tuple(from_mapping(EpisodeResult, e, f"{where}: episodes") for e in values.get("episodes", ()))
+        return from_mapping(cls, {**values, "episodes": episodes}, where)
+
+
+@dataclass(frozen=True)
 class Evaluation:
+    """One evaluation during training, at the end of an epoch (0: the untrained weights): a line of
+    eval.jsonl, and a row of the trainer's evaluation history."""
+
+    epoch: int
+    step: int
+    result: EvalResult
+
+    @property
+    def success_rate(self) -> float:
+        return self.result.success_rate
+
+    def to_json(self) -> dict[str, Any]:
+        """The flat form eval.jsonl holds: epoch and step beside the result's fields."""
+        return {"epoch": self.epoch, "step": self.step, **self.result.to_json()}
+
+    @classmethod
+    def from_json(cls, values: Any, where: str) -> Evaluation:
+        if not isinstance(values, dict):
+            raise HarnessError(f"{where}: an evaluation must be a JSON object")
+        rest = {k: v for k, v in values.items() if k not in ("epoch", "step")}
+        return from_mapping(cls, {"epoch": values.get("epoch"), "step": values.get("step"),
+                                  "result": EvalResult.from_json(rest, where)}, where)
+
+
+@dataclass(frozen=True)
+class EpochRow:
+    """One training epoch: a line of train.jsonl, and a row of the trainer's training history."""
+
+    epoch: int
+    step: int  # optimiser steps after it
+    phase: str
+    lr: float
+    # The epoch's cost (this process's, DataLoader workers aside), kept through every resume; None in
+    # rows older than the fields.
+    seconds: float | None
+    cpu_seconds: float | None
+    # The policy's own loss terms and the gradient norm, averaged over the epoch's steps (keys vary by
+    # policy; train.jsonl holds them beside the fields above).
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        fixed = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "metrics"}
+        return {**fixed, **self.metrics}
+
+    @classmethod
+    def from_json(cls, values: Any, where: str) -> EpochRow:
+        if not isinstance(values, dict):
+            raise HarnessError(f"{where}: an epoch row must be a JSON object")
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "metrics"]
+        fixed = {"seconds": None, "cpu_seconds": None, **{k: v for k, v in values.items() if k in names}}
+        return from_mapping(cls, {**fixed, "metrics": {k: v for k, v in values.items() if k not in names}}, where)
+
+
+@dataclass(frozen=True)
+class CurvePoint:
+    """An evaluation's epoch and success rate: the learning curve a run record keeps."""
+
     epoch: int
     success_rate: float
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """A run's metrics, from its evaluation history (harness.jobs.runner.policy_metrics)."""
+
+    top_k: int
+    success_top_k: float | None
+    success_final: float | None
+    success_untrained: float | None
+    evaluations: tuple[CurvePoint, ...]
 
 
 @dataclass(frozen=True)
@@ -126,12 +227,10 @@ class RunTimings:
     work_cpu_seconds: float | None = None
 
     @staticmethod
-    def work_of(histories: list[list[dict[str, Any]]], key: str) -> float | None:
-        """The sum of `key` ("seconds" or "cpu_seconds") over the rows of the training and evaluation
-        histories; None when a row lacks it."""
-        rows = [row for history in histories for row in history]
-        values = [row.get(key) for row in rows]
-        return None if any(v is None for v in values) else float(sum(values))
+    def work_of(costs: list[float | None]) -> float | None:
+        """The sum of the seconds of the rows of the training, evaluation and vision histories; None
+        when a row predates them."""
+        return None if any(v is None for v in costs) else float(sum(costs))
 
 
 @dataclass
@@ -141,7 +240,7 @@ class RunRecord:
     config: RunConfig
     config_hash: str
     dataset: DatasetRef
-    suite_config: dict[str, Any]
+    suite_config: SuiteConfig  # the suite as the run used it (a custom suite YAML included)
     simulator_versions: dict[str, str]
     code_sha: str
     python: str
@@ -163,7 +262,7 @@ class RunRecord:
     success_top_k: float | None = None
     success_final: float | None = None
     success_untrained: float | None = None
-    evaluations: list[Evaluation] = field(default_factory=list)
+    evaluations: list[CurvePoint] = field(default_factory=list)
     # The epoch each later session resumed from its checkpoint at (after a kill, a retry, Ctrl-C).
     resumed_at_epochs: list[int] = field(default_factory=list)
     parameters: int | None = None
@@ -180,6 +279,11 @@ class RunRecord:
     @property
     def finished_ok(self) -> bool:
         return self.status == "complete" and self.success_top_k is not None
+
+    def set_metrics(self, metrics: RunMetrics) -> None:
+        self.top_k, self.success_top_k = metrics.top_k, metrics.success_top_k
+        self.success_final, self.success_untrained = metrics.success_final, metrics.success_untrained
+        self.evaluations = list(metrics.evaluations)
 
     @property
     def vision_final(self) -> VisionReliance | None:
@@ -208,7 +312,8 @@ class RunRecord:
         record = cls(**{**rest, "identity": identity,
                         "config": RunConfig.from_dict(rest["config"], f"{where}: config"),
                         "dataset": from_mapping(DatasetRef, rest["dataset"], f"{where}: dataset"),
-                        "evaluations": [from_mapping(Evaluation, e, f"{where}: evaluations") for e in evaluations],
+                        "suite_config": SuiteConfig.from_record(rest["suite_config"], f"{where}: suite_config"),
+                        "evaluations": [from_mapping(CurvePoint, e, f"{where}: evaluations") for e in evaluations],
                         "vision": [from_mapping(VisionReliance, v, f"{where}: vision") for v in rest.get("vision", [])],
                         "vision_dataset": None if vision_dataset is None else
                         from_mapping(DatasetRef, vision_dataset, f"{where}: vision_dataset"),
@@ -247,6 +352,11 @@ class RunDir:
         return cls(Path(root) / identity.suite / identity.task / identity.policy / identity.budget
                    / f"seed_{identity.seed}")
 
+    def evaluations(self) -> list[Evaluation]:
+        """The evaluations during training (eval.jsonl; empty before the first)."""
+        return [Evaluation.from_json(row, f"{self.eval_log}: line {i + 1}")
+                for i, row in enumerate(read_jsonl(self.eval_log))]
+
     def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
         return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"
 
@@ -271,6 +381,13 @@ class RunDir:
         record.error = f"{exc.__class__.__name__}: stopped by {signal}"
         record.traceback = None
         self.write_record(record)
+
+
+def read_jsonl(path: Path) -> list[Any]:
+    """The rows of a JSON Lines file; none where it does not exist."""
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
 
 
 def read_record(path: Path) -> RunRecord:
@@ -326,7 +443,7 @@ def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
     record = read_record(run_dir.record_path)
     if record.status != "complete" or not run_dir.weights.exists():
         raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
-    suite = registry.get("suites", record.config.suite)(_suite_config(record))
+    suite = registry.get("suites", record.config.suite)(record.suite_config)
     dataset = DemoDataset(record.dataset.path)
     context = policy_context_for(record.config, suite, dataset)
     policy = build_policy(record.config, context)
@@ -338,9 +455,3 @@ def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
                            "re-run training with `harness train` to rewrite it") from exc
     return FinishedRun(run_dir, record, suite, context, policy.to(device).eval(), dataset)
 
-
-def _suite_config(record: RunRecord):
-    """The suite config the run used (a custom suite YAML included), from its record."""
-    from harness.suites.base import SuiteConfig
-
-    return SuiteConfig.from_mapping(record.suite_config, f"{record.identity}: suite_config")

@@ -14,7 +14,7 @@ from harness.budgets import WindowSpec, resolve  # noqa: E402
 from harness.data.sampler import WindowSampler, compute_stats  # noqa: E402
 from harness.errors import HarnessError  # noqa: E402
 from harness.policy_factory import build_policy  # noqa: E402
-from harness.runs import RunDir, RunIdentity  # noqa: E402
+from harness.runs import EvalResult, RunDir, RunIdentity  # noqa: E402
 from harness.train.trainer import Trainer  # noqa: E402
 from policies.carp.configuration_carp import CARPConfig  # noqa: E402
 from policies.carp.modeling_carp import ActionTokenizer  # noqa: E402
@@ -119,8 +119,8 @@ def test_each_phase_learns_on_a_fixed_batch(phase):
 
 def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_path):
     config = resolve("smoke", "metaworld", "carp")
-    assert [p["name"] for p in config.train.phases] == ["tokenizer", "policy"]
-    assert config.train.epochs == sum(p["epochs"] for p in config.train.phases)
+    assert [p.name for p in config.train.phases] == ["tokenizer", "policy"]
+    assert config.train.epochs == sum(p.epochs for p in config.train.phases)
     dataset = write_random_store(tmp_path / "d.zarr", config.image_size)
     policy = build_policy(config, policy_context_for_tests(config, (1.0, 2.2)))
     policy.fit_normalizer(compute_stats(dataset, ("action", "proprio")))
@@ -131,7 +131,7 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
 
     def evaluate(eval_policy, epoch):
         evaluated.append(epoch)
-        return {"success_rate": 0.0, "episodes": []}
+        return EvalResult(0.0)
 
     train = dataclasses.replace(config.train, batch_size=16)
     snapshot(0)
@@ -139,7 +139,7 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
                       RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "carp", "smoke", 0)), seed=0,
                       evaluate=evaluate, progress=False, on_epoch_end=snapshot)
     state = trainer.fit()
-    tokenizer_end = config.train.phases[0]["epochs"]
+    tokenizer_end = config.train.phases[0].epochs
 
     def moved(a, b, prefix):
         return any(not torch.equal(snapshots[a][k], snapshots[b][k]) for k in snapshots[a]
@@ -147,7 +147,7 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
 
     assert moved(0, tokenizer_end, "tokenizer.") and not moved(0, tokenizer_end, "transformer.")
     assert moved(tokenizer_end, train.epochs, "transformer.") and not moved(tokenizer_end, train.epochs, "tokenizer.")
-    assert [row["phase"] for row in state.train_history] == ["tokenizer"] * tokenizer_end + ["policy"] * (
+    assert [row.phase for row in state.train_history] == ["tokenizer"] * tokenizer_end + ["policy"] * (
         train.epochs - tokenizer_end)
     assert all(epoch == 0 or epoch > tokenizer_end for epoch in evaluated)  # no evaluation of a bare tokenizer
     ema = trainer.eval_policy()
@@ -193,5 +193,5 @@ def test_resume_inside_the_second_phase_keeps_its_optimiser(tmp_path):
     saved = torch.load(run_dir.checkpoint, weights_only=False)["optimizer"]
     assert resumed.optimizer.state_dict()["state"].keys() == saved["state"].keys()  # the policy phase's AdamW
     state = resumed.fit()
-    assert [row["phase"] for row in state.train_history][-2:] == ["policy", "policy"]
+    assert [row.phase for row in state.train_history][-2:] == ["policy", "policy"]
     assert state.epoch == train.epochs

@@ -72,7 +72,7 @@ def test_reduced_precision_trains_on_the_cpu_with_fp32_weights_loss_and_ema(tmp_
     trainer.policy.compute_loss = spy
     state = trainer.fit()
     assert seen and all(dtype == (torch.bfloat16 if precision == "bf16" else torch.float16) for dtype in seen)
-    losses = [row["loss"] for row in state.train_history]
+    losses = [row.metrics["loss"] for row in state.train_history]
     assert all(loss == loss and loss < 1e3 for loss in losses)  # finite
     assert all(p.dtype == torch.float32 for p in trainer.policy.parameters())
     assert all(p.dtype == torch.float32 for p in trainer.eval_policy().parameters())

@@ -1,6 +1,7 @@
 import pytest
 
-from harness.evaluate.metrics import across_seeds, top_k_for_suite, top_k_success
+from harness.evaluate.metrics import across_seeds, top_k_success
+from harness.suites.base import SuiteConfig
 
 
 def test_top_five_mean_on_a_known_series():
@@ -13,9 +14,21 @@ def test_fewer_evaluations_than_k_use_all():
     assert top_k_success([0.2, 0.4], 5) == pytest.approx(0.3)
 
 
-def test_protocol_per_benchmark():
-    assert top_k_for_suite("metaworld") == 5 and top_k_for_suite("adroit") == 5 and top_k_for_suite("dexart") == 5
-    assert top_k_for_suite("maniskill") == 1 and top_k_for_suite("robotwin") == 1
+def test_protocol_per_benchmark_is_the_suites_yaml():
+    names = ("metaworld", "smoke", "adroit", "maniskill", "robosuite")
+    top_k = {name: SuiteConfig.packaged(name).top_k for name in names}
+    assert top_k == {"metaworld": 5, "smoke": 5, "adroit": 5, "maniskill": 1, "robosuite": 1}
+
+
+def test_a_record_older_than_the_protocol_keys_takes_them_from_its_packaged_suite():
+    """top_k by the simulator (as code looked it up before it was a suite key), the benchmark by the suite."""
+    import dataclasses
+
+    raw = dataclasses.asdict(SuiteConfig.packaged("smoke"))
+    del raw["top_k"], raw["benchmark"]
+    old = SuiteConfig.from_record(raw, "an old record")
+    assert (old.top_k, old.benchmark) == (5, None)
+    assert SuiteConfig.from_record({**raw, "top_k": 2}, "a record").top_k == 2
 
 
 def test_across_seeds_mean_and_population_std():

@@ -4,8 +4,9 @@ the episode cap of the benchmark the paper follows."""
 import pandas as pd
 import pytest
 
+from harness import registry
 from harness.budgets import BUDGET_NAMES, load_budget, resolve, variants
-from harness.evaluate.metrics import paper_average, top_k_for_suite, top_k_phrase
+from harness.evaluate.metrics import paper_average, top_k_phrase
 from harness.report import paper
 from harness.suites.base import SuiteConfig
 
@@ -32,8 +33,10 @@ def test_table_1_average_is_the_mean_of_group_means_with_sample_std():
 def test_every_budget_evaluates_at_least_2k_times_or_once_at_the_end(budget, policy):
     for suite in ["metaworld", *((load_budget(budget).get("suites") or {}).keys())]:
         config = resolve(budget, suite, policy)
-        k = config.eval.top_k or top_k_for_suite(suite)
-        assert k <= top_k_for_suite(suite), (budget, suite, policy)  # a budget may only lower the protocol's k
+        # A budget may name a benchmark no suite covers yet (RoboTwin: the single highest, k = 1).
+        protocol_k = SuiteConfig.packaged(suite).top_k if suite in registry.names("suites") else 1
+        k = config.eval.top_k or protocol_k
+        assert k <= protocol_k, (budget, suite, policy)  # a budget may only lower the protocol's k
         evaluations = len(config.train.evaluation_epochs())
         # Top-k selects among at least 2k evaluations, or a budget reports its one final evaluation
         # (the first command's `quick`), with nothing to select.
@@ -51,13 +54,13 @@ def test_a_run_with_k_or_fewer_evaluations_never_says_top_k():
 
 def test_report_caption_says_what_was_computed():
     from harness.report.write import _top_k_phrase
-    from harness.runs import Evaluation
+    from harness.runs import CurvePoint
 
     runs = pd.DataFrame({"top_k": [5, 5], "protocol_k": [5, 5],
-                         "evaluations": [[Evaluation(e, 0.5) for e in range(6)],
-                                         [Evaluation(e, 0.5) for e in range(16)]]})
+                         "evaluations": [[CurvePoint(e, 0.5) for e in range(6)],
+                                         [CurvePoint(e, 0.5) for e in range(16)]]})
     assert _top_k_phrase(runs) == "the mean of all 5 (k=5 needs more) / the mean of the 5 highest"
-    quick = pd.DataFrame({"top_k": [1], "protocol_k": [5], "evaluations": [[Evaluation(e, 0.5) for e in (0, 15, 20)]]})
+    quick = pd.DataFrame({"top_k": [1], "protocol_k": [5], "evaluations": [[CurvePoint(e, 0.5) for e in (0, 15, 20)]]})
     assert _top_k_phrase(quick) == "the highest (k=1: the budget's, below the protocol's 5)"
 
 

@@ -122,8 +122,8 @@ def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure(
     assert all(np.isnan(v) for v in _run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
     # A record from before `resumed_at_epochs` names no resume: its start and finish tell.
     assert np.isnan(_run_cost(Record(old_once, resumed=False, finished="2026-12-19T10:00:00+00:00"))["wall_seconds"])
-    assert RunTimings.work_of([[{"seconds": 1.0}], [{"seconds": 2.0}]], "seconds") == 3.0
-    assert RunTimings.work_of([[{"seconds": 1.0}], [{"epoch": 0}]], "seconds") is None
+    assert RunTimings.work_of([1.0, 2.0]) == 3.0
+    assert RunTimings.work_of([1.0, None]) is None  # a row older than the field
     runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **_run_cost(r)}
                          for r in (Record(whole, True), Record(old_once, False), Record(old_once, True))])
     row = by_label(cost_table(runs, "metaworld")).loc["DP [ours, cpu]"]

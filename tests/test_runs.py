@@ -3,6 +3,9 @@
 import json
 from pathlib import Path
 
+import pytest
+
+from harness.errors import HarnessError
 from harness.runs import RunRecord, finished_records, read_record
 
 RESULTS = Path(__file__).resolve().parent.parent / "results" / "runs"
@@ -27,3 +30,26 @@ def test_committed_records_read_and_round_trip():
         # What the file holds is what the record holds (fields added since then take their defaults).
         assert _the_fields_of(record.to_json(), stored) == stored
         assert read_record(path / "run.json").config_hash == record.config.hash()
+
+
+def test_committed_histories_read_as_typed_rows_and_write_back_the_same_lines():
+    """eval.jsonl as Evaluations (their episodes as EpisodeResults), train.jsonl as EpochRows: each
+    row's JSON form is the line on disk, so the trainer rewrites the logs as it always did."""
+    from harness.runs import EpisodeResult, EpochRow, Evaluation, RunDir, read_jsonl
+
+    logs = 0
+    for _, path in finished_records(RESULTS):
+        run_dir = RunDir(path)
+        evaluations = run_dir.evaluations()
+        assert evaluations and all(isinstance(e, EpisodeResult) for v in evaluations for e in v.result.episodes)
+        # What the file holds is what the rows hold (fields added since then take their defaults).
+        stored = read_jsonl(run_dir.eval_log)
+        assert [_the_fields_of(e.to_json(), row) for e, row in zip(evaluations, stored, strict=True)] == stored
+        stored = read_jsonl(run_dir.train_log)
+        rows = [EpochRow.from_json(row, str(run_dir.train_log)) for row in stored]
+        assert [_the_fields_of(r.to_json(), row) for r, row in zip(rows, stored, strict=True)] == stored
+        assert all("loss" in row.metrics for row in rows)
+        logs += 1
+    assert logs
+    with pytest.raises(HarnessError, match="should be int"):
+        Evaluation.from_json({"epoch": "1", "step": 3, "success_rate": 0.5}, "a row")

@@ -11,7 +11,7 @@ torch = require_torch_extra()
 from harness.budgets import WindowSpec, resolve  # noqa: E402
 from harness.data.sampler import WindowSampler, compute_stats  # noqa: E402
 from harness.policy_factory import build_policy  # noqa: E402
-from harness.runs import RunDir, RunIdentity  # noqa: E402
+from harness.runs import EvalResult, RunDir, RunIdentity  # noqa: E402
 from harness.train.trainer import Trainer  # noqa: E402
 
 
@@ -49,7 +49,7 @@ def test_resume_continues_from_latest_and_keeps_finished_evaluations(setup):
 
     def evaluate(policy, epoch):
         calls.append(epoch)
-        return {"success_rate": epoch / 10, "episodes": []}
+        return EvalResult(epoch / 10)
 
     def crash_after_three(epoch):
         if epoch == 3:
@@ -68,7 +68,7 @@ def test_resume_continues_from_latest_and_keeps_finished_evaluations(setup):
         torch.testing.assert_close(value, weights_at_crash[key])
     state = resumed.fit()
     assert calls == [0, 2, 4, 5]  # 0 and 2 were not redone; 5 is the final epoch
-    assert [row["epoch"] for row in state.train_history] == [1, 2, 3, 4, 5]
+    assert [row.epoch for row in state.train_history] == [1, 2, 3, 4, 5]
     assert [row["epoch"] for row in eval_log(run_dir)] == [0, 2, 4, 5]
     assert state.step == 5 * resumed.steps_per_epoch
 

@@ -11,7 +11,7 @@ import contextlib
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -23,24 +23,9 @@ from harness.atomic import write_atomic
 from harness.budgets import RunConfig
 from harness.devices import egl_device_for_worker
 from harness.evaluate.executors import SYNC, ChunkActor, Execution, predict_chunks
-from harness.runs import Layout, RunDir
+from harness.runs import EpisodeResult, EvalResult, Layout, RunDir
 from harness.suites.base import Suite
 from harness.suites.rollout import EpisodeInProgress, run_episode
-
-
-@dataclass
-class EvalResult:
-    success_rate: float
-    episodes: list[dict[str, Any]] = field(default_factory=list)
-    # What the evaluation cost: its wall seconds, and the CPU seconds of this process and of its
-    # workers since their last evaluation (a new worker's start-up included).
-    seconds: float | None = None
-    cpu_seconds: float | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"success_rate": self.success_rate, "episodes": self.episodes, "seconds": self.seconds,
-                "cpu_seconds": self.cpu_seconds}
-
 
 # Worker-process state: env and policy are built once per process and reused.
 _worker: dict[str, Any] = {}
@@ -98,19 +83,18 @@ def episode_rng(seed: int, device: str):
         yield
 
 
-def _episode_result(episode, seconds: float, video_dir: str | None) -> dict[str, Any]:
+def _episode_result(episode, seconds: float, video_dir: str | None) -> EpisodeResult:
     import imageio
 
     if "rgb" in episode.frames:
         Path(video_dir).mkdir(parents=True, exist_ok=True)
         path = Path(video_dir) / f"seed_{episode.seed}_{'success' if episode.success else 'fail'}.mp4"
         imageio.mimwrite(path, episode.frames["rgb"], fps=20, macro_block_size=1)
-    return {"seed": episode.seed, "success": episode.success, "length": episode.length,
-            "steps_per_second": episode.length / seconds}
+    return EpisodeResult(episode.seed, bool(episode.success), episode.length, episode.length / seconds)
 
 
 def _run_episodes(envs: list, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
-                  execution: Execution, device: str) -> list[dict[str, Any]]:
+                  execution: Execution, device: str) -> list[EpisodeResult]:
     """The episodes of `seeds`, one after another in envs[0], or, for synchronous execution with
     several envs, in lockstep groups of len(envs) (`_run_lockstep`)."""
     if len(envs) > 1 and not execution.asynchronous:
@@ -133,7 +117,7 @@ def _run_episodes(envs: list, policy, config: RunConfig, seeds: list[int], video
 
 
 def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video_dir: str | None, videos: int,
-                  device: str) -> list[dict[str, Any]]:
+                  device: str) -> list[EpisodeResult]:
     """Synchronous execution of up to len(envs) episodes side by side: at each step, one batched
     inference predicts the chunks of every episode that needs one (with T_a fixed, all of them that
     are still running), as Diffusion Policy's vectorised env runners do. The policy's sampling noise
@@ -170,8 +154,18 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
     return results
 
 
+@dataclass(frozen=True)
+class WorkerReport:
+    """A worker's episodes, and its CPU seconds since it started: the evaluator counts what is new
+    since that worker's (its pid's) last report."""
+
+    episodes: list[EpisodeResult]
+    pid: int
+    cpu_seconds: float
+
+
 def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weights_path: str, seeds: list[int],
-                     video_dir: str | None, videos: int, execution: Execution, device: str) -> list[dict[str, Any]]:
+                     video_dir: str | None, videos: int, execution: Execution, device: str) -> WorkerReport:
     import torch
 
     key = (task, config.hash())
@@ -184,8 +178,7 @@ def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weight
         _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
     envs = _grow(_worker["envs"], min(config.eval.batch, len(seeds)), config, suite, task, _worker["policy"])
     episodes = _run_episodes(envs, _worker["policy"], config, seeds, video_dir, videos, execution, device)
-    # The worker's CPU seconds since it started; the evaluator counts what is new since its last report.
-    return {"episodes": episodes, "pid": os.getpid(), "cpu_seconds": time.process_time()}
+    return WorkerReport(episodes, os.getpid(), time.process_time())
 
 
 class Evaluator:
@@ -258,14 +251,14 @@ class Evaluator:
                            for i, share in enumerate(shares)]
                 reports = [f.result() for f in futures]
                 for report in reports:
-                    worker_cpu += report["cpu_seconds"] - self._worker_cpu_seconds.get(report["pid"], 0.0)
-                    self._worker_cpu_seconds[report["pid"]] = report["cpu_seconds"]
-                by_seed = {r["seed"]: r for report in reports for r in report["episodes"]}
+                    worker_cpu += report.cpu_seconds - self._worker_cpu_seconds.get(report.pid, 0.0)
+                    self._worker_cpu_seconds[report.pid] = report.cpu_seconds
+                by_seed = {r.seed: r for report in reports for r in report.episodes}
                 results = [by_seed[s] for s in seeds]
         finally:
             policy.train(was_training)
-        rate = float(np.mean([r["success"] for r in results]))
-        return EvalResult(rate, results, time.perf_counter() - started,
+        rate = float(np.mean([r.success for r in results]))
+        return EvalResult(rate, tuple(results), time.perf_counter() - started,
                           time.process_time() - cpu_started + worker_cpu)
 
     def close(self) -> None:

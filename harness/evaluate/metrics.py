@@ -1,7 +1,8 @@
 """The paper's top-k protocol (Section 4.1.1), as pure functions.
 
-Per seed: on MetaWorld, Adroit and DexArt the success rate is the mean of the 5 highest evaluation
-success rates over training; elsewhere the single highest. Across seeds: mean and (population)
+Per seed: the success rate is the mean of the k highest evaluation success rates over training, k
+as the suite's YAML gives it (`top_k`: 5 on MetaWorld and Adroit, as on DexArt; elsewhere 1, the
+single highest). Across seeds: mean and (population)
 standard deviation. Table 1's Average: the mean of the benchmark-group means ± their sample
 standard deviation (ddof = 1), which recomputes the paper's 75.5 ± 18.6 for H3DP from its
 per-task table.
@@ -12,12 +13,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-
-TOP_K = {"metaworld": 5, "adroit": 5, "dexart": 5}
-
-
-def top_k_for_suite(suite: str) -> int:
-    return TOP_K.get(suite, 1)
 
 
 def top_k_kind(k: int, evaluations: int) -> str:

@@ -21,9 +21,20 @@ from harness.data.demo_store import DemoDataset
 from harness.data.sampler import WindowSampler, compute_stats
 from harness.devices import device_name
 from harness.errors import HarnessError
-from harness.evaluate.metrics import top_k_for_suite, top_k_phrase, top_k_success
+from harness.evaluate.metrics import top_k_phrase, top_k_success
 from harness.locks import Lock
-from harness.runs import DatasetRef, Evaluation, Layouts, RunDir, RunIdentity, RunRecord, RunTimings
+from harness.runs import (
+    CurvePoint,
+    DatasetRef,
+    EvalResult,
+    Evaluation,
+    Layouts,
+    RunDir,
+    RunIdentity,
+    RunMetrics,
+    RunRecord,
+    RunTimings,
+)
 from harness.suites.base import Suite
 
 # Datasets up to this size are decoded into RAM for training; larger ones are read lazily.
@@ -156,16 +167,15 @@ def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRe
     return previous
 
 
-def policy_metrics(eval_history: list[dict[str, Any]], suite: str, top_k: int | None = None) -> dict[str, Any]:
-    """The RunRecord's metric fields from the trainer's evaluation history; `top_k` None is the
-    suite's protocol k."""
-    trained = [row for row in eval_history if row["epoch"] > 0]
-    k = top_k or top_k_for_suite(suite)
-    rates = [row["success_rate"] for row in trained]
-    untrained = [row["success_rate"] for row in eval_history if row["epoch"] == 0]
-    return {"top_k": k, "success_top_k": top_k_success(rates, k) if rates else None,
-            "success_final": rates[-1] if rates else None, "success_untrained": untrained[0] if untrained else None,
-            "evaluations": [Evaluation(row["epoch"], row["success_rate"]) for row in eval_history]}
+def policy_metrics(eval_history: list[Evaluation], protocol_k: int, top_k: int | None = None) -> RunMetrics:
+    """The RunRecord's metrics from the trainer's evaluation history; `top_k` None is the suite's
+    protocol k."""
+    k = top_k or protocol_k
+    rates = [row.success_rate for row in eval_history if row.epoch > 0]
+    untrained = [row.success_rate for row in eval_history if row.epoch == 0]
+    return RunMetrics(k, top_k_success(rates, k) if rates else None, rates[-1] if rates else None,
+                      untrained[0] if untrained else None,
+                      tuple(CurvePoint(row.epoch, row.success_rate) for row in eval_history))
 
 
 def _cpu_seconds() -> float:
@@ -215,7 +225,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
     record = RunRecord(
         identity=identity, group=suite.group_of(task), config=config, config_hash=config_hash,
         dataset=dataset_ref(dataset, verified),
-        suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
+        suite_config=suite.config, simulator_versions=suite.versions(),
         **provenance.environment(), started=previous.started if previous else now(),
         resumed_at_epochs=list(previous.resumed_at_epochs) if previous else [],
         device=str(device), device_name=device_name(device), precision=config.train.precision)
@@ -243,9 +253,9 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.layouts = layouts(suite, task, dataset, evaluator)
         final_epoch = config.train.epochs
 
-        def evaluate(eval_policy, epoch: int) -> dict[str, Any]:
+        def evaluate(eval_policy, epoch: int) -> EvalResult:
             videos = run_dir.videos if epoch == final_epoch else None
-            return evaluator.evaluate(eval_policy, video_dir=videos).to_dict()
+            return evaluator.evaluate(eval_policy, video_dir=videos)
 
         trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress,
                           logger=open_logger(logger, run_dir, str(run_dir.path), config.to_dict()),
@@ -256,17 +266,15 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         # CPU tensors: the weights load on any machine, with or without the device they trained on.
         final_state = {key: value.detach().cpu() for key, value in trainer.eval_policy().state_dict().items()}
         write_atomic(run_dir.weights, lambda tmp: torch.save(final_state, tmp))
-        for key, value in policy_metrics(state.eval_history, suite.config.simulator,
-                                                 config.eval.top_k).items():
-            setattr(record, key, value)
+        record.set_metrics(policy_metrics(state.eval_history, suite.config.top_k, config.eval.top_k))
         record.status, record.finished = "complete", now()
         record.parameters = sum(p.numel() for p in policy.parameters())
         record.vision = list(state.vision_history)
         evaluator.close()  # its workers, once reaped, count in this run's CPU time
-        histories = [state.train_history, state.eval_history, [dataclasses.asdict(v) for v in state.vision_history]]
+        work = [*state.train_history, *(row.result for row in state.eval_history), *state.vision_history]
         record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory,
-                                    _cpu_seconds() - cpu_started, RunTimings.work_of(histories, "seconds"),
-                                    RunTimings.work_of(histories, "cpu_seconds"))
+                                    _cpu_seconds() - cpu_started, RunTimings.work_of([w.seconds for w in work]),
+                                    RunTimings.work_of([w.cpu_seconds for w in work]))
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:

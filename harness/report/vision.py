@@ -9,7 +9,6 @@ policy's reliance is clearly above 0.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +16,7 @@ import pandas as pd
 
 from harness.atomic import write_atomic
 from harness.report.tables import ordered
+from harness.runs import RunDir
 
 # Success by layout: the layouts of a task split into this many bins of distance from the demos' mean.
 LAYOUT_BINS = 4
@@ -71,13 +71,11 @@ def layout_success(run_path: str, layouts) -> pd.DataFrame:
     by_seed = {layout.seed: np.linalg.norm(np.subtract(layout.object_position, layouts.demo_mean))
                for layout in layouts.evaluation}
     outcomes: dict[int, list[bool]] = {}
-    log = Path(run_path) / "eval.jsonl"
-    for line in log.read_text(encoding="utf-8").splitlines() if log.exists() else []:
-        row = json.loads(line)
-        if row["epoch"] > 0:
-            for episode in row["episodes"]:
-                if episode["seed"] in by_seed:
-                    outcomes.setdefault(episode["seed"], []).append(bool(episode["success"]))
+    for evaluation in RunDir(Path(run_path)).evaluations():
+        if evaluation.epoch > 0:
+            for episode in evaluation.result.episodes:
+                if episode.seed in by_seed:
+                    outcomes.setdefault(episode.seed, []).append(episode.success)
     return pd.DataFrame([{"distance_cm": 100 * by_seed[seed], "success": 100 * float(np.mean(values))}
                          for seed, values in outcomes.items()])
 

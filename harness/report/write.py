@@ -28,7 +28,7 @@ from harness import provenance, registry
 from harness.atomic import write_atomic, write_text_atomic
 from harness.budgets import base_policy
 from harness.errors import HarnessError
-from harness.evaluate.metrics import across_seeds, paper_average, top_k_for_suite, top_k_kind
+from harness.evaluate.metrics import across_seeds, paper_average, top_k_kind
 from harness.provenance import REPO_ROOT
 from harness.report import intervals, paper, tables, vision
 from harness.report.markdown import to_markdown
@@ -155,14 +155,10 @@ def run_note(record) -> str:
 def _task_episode_cap(record) -> int:
     """The protocol's episode cap of a run's task, from its suite config (ManiSkill's tasks name
     their own); the suite-level cap when the suite cannot be built here."""
-    from harness.suites.base import SuiteConfig
-
     try:
-        suite = registry.get("suites", record.identity.suite)(
-            SuiteConfig.from_mapping(dict(record.suite_config), f"run {record.identity}"))
-        return suite.episode_cap(record.identity.task)
+        return registry.get("suites", record.identity.suite)(record.suite_config).episode_cap(record.identity.task)
     except HarnessError:
-        return record.suite_config["max_episode_steps"]
+        return record.suite_config.max_episode_steps
 
 
 def load_runs(runs_root: Path) -> pd.DataFrame:
@@ -181,7 +177,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
                      "success": 100 * record.success_top_k, "top_k": record.top_k,
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
-                     "protocol_k": top_k_for_suite(record.suite_config.get("simulator", identity.suite)),
+                     "protocol_k": record.suite_config.top_k, "benchmark": record.suite_config.benchmark,
                      "evaluations": record.evaluations, "provenance_note": provenance_note(record.policy_provenance),
                      "code_status": origin.status, "code_version": origin.version,
                      "code_files_hash": origin.files_hash, "code_sha": origin.sha,

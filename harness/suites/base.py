@@ -56,6 +56,9 @@ BLIND_CONTROL = "dp-blind"
 DEFAULT_POLICIES = (*TABLE1_POLICIES, BLIND_CONTROL)
 DEFAULT_BUDGET = "cpu"
 SUCCESS_RULES = ("first", "final")
+# Protocol facts that were code before they were suite keys, each with the record key that code
+# looked them up by (top-k by simulator, the paper's benchmark by suite name).
+RECORDED_SINCE = {"top_k": "simulator", "benchmark": "name"}
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,12 @@ class SuiteConfig:
     # What `harness run --suite <this>` trains when --budget / --policies are not given.
     default_budget: str = DEFAULT_BUDGET
     default_policies: list[str] = field(default_factory=lambda: list(DEFAULT_POLICIES))
+    # The protocol's per-seed metric (Section 4.1.1): the mean of the k highest evaluation success
+    # rates over training (5 on Meta-World and Adroit, the single highest elsewhere).
+    top_k: int = 1
+    # The paper's benchmark this suite reproduces, as its tables name it (results/paper/*.csv's
+    # `benchmark` column); None for a suite outside the paper. `harness run --suite all` runs these.
+    benchmark: str | None = None
 
     def depth_range_for(self, camera: str | None) -> tuple[float, float]:
         """The layering depth range of a camera: its own `depth_range_m` (a camera placed
@@ -120,10 +129,24 @@ class SuiteConfig:
         if config.success_rule not in SUCCESS_RULES:
             raise HarnessError(f"{source}: success_rule must be one of {', '.join(SUCCESS_RULES)}, "
                                f"got {config.success_rule!r}")
+        if config.top_k < 1:
+            raise HarnessError(f"{source}: top_k must be at least 1, got {config.top_k}")
         for group in config.paper_groups:
             if group not in config.groups:
                 raise HarnessError(f"{source}: paper group {group!r} is not among the groups")
         return config
+
+    @classmethod
+    def from_record(cls, raw: dict[str, Any], source: str) -> SuiteConfig:
+        """A config from its JSON form in a run record. A record written before a protocol fact was a
+        suite key (RECORDED_SINCE) ran under the value code then looked up, which today's packaged
+        suite of that name holds."""
+        check_keys(cls, raw, source)
+        facts = {}
+        for key, by in RECORDED_SINCE.items():
+            if key not in raw and (resources.files("harness") / "configs" / "suites" / f"{raw[by]}.yaml").is_file():
+                facts[key] = getattr(cls.packaged(raw[by]), key)
+        return cls.from_mapping({**raw, **facts}, source)
 
     @classmethod
     def packaged(cls, name: str) -> SuiteConfig:

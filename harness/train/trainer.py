@@ -20,7 +20,6 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -32,7 +31,7 @@ from harness.budgets import TrainConfig
 from harness.data.sampler import WindowSampler
 from harness.devices import autocast, grad_scaler
 from harness.errors import HarnessError
-from harness.runs import VisionReliance
+from harness.runs import EpochRow, EvalResult, Evaluation, VisionReliance
 from harness.train.loggers import NoLogger
 
 
@@ -79,7 +78,7 @@ class Phase:
 def plan_phases(policy, config: TrainConfig) -> list[Phase]:
     """The budget's phases, checked against the ones the policy trains in."""
     wanted = tuple(policy.training_phases)
-    given = tuple(p["name"] for p in config.phases)
+    given = tuple(p.name for p in config.phases)
     if not wanted and not given:
         return [Phase("main", 1, config.epochs)]
     if given != wanted:
@@ -87,8 +86,8 @@ def plan_phases(policy, config: TrainConfig) -> list[Phase]:
                            f"the budget's train.phases gives {', '.join(given) or '(none)'}")
     phases, first = [], 1
     for phase in config.phases:
-        phases.append(Phase(phase["name"], first, first + int(phase["epochs"]) - 1))
-        first += int(phase["epochs"])
+        phases.append(Phase(phase.name, first, first + phase.epochs - 1))
+        first += phase.epochs
     return phases
 
 
@@ -96,12 +95,12 @@ def plan_phases(policy, config: TrainConfig) -> list[Phase]:
 class TrainState:
     epoch: int = 0  # epochs completed
     step: int = 0
-    train_history: list[dict[str, Any]] | None = None
-    eval_history: list[dict[str, Any]] | None = None
+    train_history: list[EpochRow] | None = None
+    eval_history: list[Evaluation] | None = None
     vision_history: list[VisionReliance] | None = None
 
 
-EvaluateFn = Callable[[torch.nn.Module, int], dict[str, Any]]
+EvaluateFn = Callable[[torch.nn.Module, int], EvalResult]
 # (weights to probe, epoch, step) -> a vision-reliance measurement (harness.evaluate.vision.measure).
 ProbeFn = Callable[[torch.nn.Module, int, int], VisionReliance]
 
@@ -178,17 +177,19 @@ class Trainer:
             "scaler": self.scaler.state_dict(),
             "policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(), "ema": self.ema.state_dict() if self.ema else None,
-            "train_history": self.state.train_history, "eval_history": self.state.eval_history,
+            # The histories in their JSONL form, as checkpoints of every earlier version hold them.
+            "train_history": [row.to_json() for row in self.state.train_history],
+            "eval_history": [row.to_json() for row in self.state.eval_history],
             "vision_history": [dataclasses.asdict(v) for v in self.state.vision_history],
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
                     "loader": self.loader.generator.get_state(),
                     "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
         }
         write_atomic(self.run_dir.checkpoint, lambda tmp: torch.save(payload, tmp))
-        write_jsonl_atomic(self.run_dir.eval_log, self.state.eval_history)
-        write_jsonl_atomic(self.run_dir.train_log, self.state.train_history)
+        write_jsonl_atomic(self.run_dir.eval_log, payload["eval_history"])
+        write_jsonl_atomic(self.run_dir.train_log, payload["train_history"])
         if self.state.vision_history:
-            write_jsonl_atomic(self.run_dir.vision_log, [dataclasses.asdict(v) for v in self.state.vision_history])
+            write_jsonl_atomic(self.run_dir.vision_log, payload["vision_history"])
 
     def load(self) -> bool:
         path = self.run_dir.checkpoint
@@ -225,8 +226,9 @@ class Trainer:
         # Checkpoints written before the probe existed carry no vision history.
         vision = [VisionReliance(**{**row, "reliance_by_stage": tuple(row["reliance_by_stage"])})
                   for row in payload.get("vision_history", [])]
-        self.state = TrainState(payload["epoch"], payload["step"], payload["train_history"],
-                                payload["eval_history"], vision)
+        train = [EpochRow.from_json(row, f"{path}: train_history") for row in payload["train_history"]]
+        evaluations = [Evaluation.from_json(row, f"{path}: eval_history") for row in payload["eval_history"]]
+        self.state = TrainState(payload["epoch"], payload["step"], train, evaluations, vision)
         return True
 
     # --- the loop -----------------------------------------------------------------------------
@@ -275,16 +277,15 @@ class Trainer:
 
     def _evaluate(self, epoch: int, bar, note: str = "") -> None:
         result = self.evaluate(self.eval_policy(), epoch)
-        self.state.eval_history.append({"epoch": epoch, "step": self.state.step, **result})
-        bar.write(f"epoch {epoch}: success {100 * result['success_rate']:.0f}% "
-                  f"({len(result['episodes'])} episodes){note}")
-        self.logger.log({"eval/success_rate": result["success_rate"]}, self.state.step)
+        self.state.eval_history.append(Evaluation(epoch, self.state.step, result))
+        bar.write(f"epoch {epoch}: success {100 * result.success_rate:.0f}% ({len(result.episodes)} episodes){note}")
+        self.logger.log({"eval/success_rate": result.success_rate}, self.state.step)
         self.save()  # an evaluation is never lost once done
 
     def fit(self) -> TrainState:
         resumed = self.load()
         self.resumed_at_epoch = self.state.epoch if resumed else None
-        done_epochs = {row["epoch"] for row in self.state.eval_history}
+        done_epochs = {row.epoch for row in self.state.eval_history}
         probed_epochs = {probe.epoch for probe in self.state.vision_history}
         with tqdm(total=self.total_steps, initial=self.state.step, desc="train", unit="step",
                   disable=not self.progress) as bar:
@@ -304,13 +305,11 @@ class Trainer:
                     bar.write(f"epoch {epoch}: phase {self.phases[self.phase_index].name}")
                 started, cpu_started = time.perf_counter(), time.process_time()
                 metrics = self._train_epoch(bar)
-                # seconds and cpu_seconds (this process's, DataLoader workers aside): the epoch's cost,
-                # kept with the history through every resume, as the evaluations' own.
-                row = {"epoch": epoch, "step": self.state.step, "phase": self.phases[self.phase_index].name,
-                       "lr": self.scheduler.get_last_lr()[0], "seconds": time.perf_counter() - started,
-                       "cpu_seconds": time.process_time() - cpu_started, **metrics}
+                row = EpochRow(epoch, self.state.step, self.phases[self.phase_index].name,
+                               self.scheduler.get_last_lr()[0], time.perf_counter() - started,
+                               time.process_time() - cpu_started, metrics)
                 self.state.train_history.append(row)
-                self.logger.log({f"train/{key}": value for key, value in row.items()}, self.state.step)
+                self.logger.log({f"train/{key}": value for key, value in row.to_json().items()}, self.state.step)
                 self.state.epoch = epoch
                 note = f", loss {metrics['loss']:.4f}"
                 probed = epoch in self._probe_epochs

@@ -32,3 +32,7 @@ groups:
   adroit: [door, hammer, pen]
   extra: [relocate]
 paper_groups: [adroit]
+# The per-seed metric: the mean of the k highest evaluation success rates (Section 4.1.1).
+top_k: 5
+# The paper's benchmark this suite reproduces (results/paper/*.csv); null: not one of the paper's.
+benchmark: Adroit

@@ -55,3 +55,7 @@ groups:
   deformable: [Excavate, Hang, Pour, Fill]
   extra: [StackCube]
 paper_groups: [rigid, deformable]
+# The per-seed metric: the mean of the k highest evaluation success rates (Section 4.1.1).
+top_k: 1
+# The paper's benchmark this suite reproduces (results/paper/*.csv); null: not one of the paper's.
+benchmark: ManiSkill

@@ -51,3 +51,7 @@ groups:
   hard++: [shelf-place, disassemble, stick-pull, stick-push, pick-place-wall]
 # Groups that make up the paper's Meta-World benchmark (21 tasks).
 paper_groups: [medium, hard, hard++]
+# The per-seed metric: the mean of the k highest evaluation success rates (Section 4.1.1).
+top_k: 5
+# The paper's benchmark this suite reproduces (results/paper/*.csv); null: not one of the paper's.
+benchmark: MetaWorld

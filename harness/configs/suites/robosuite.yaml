@@ -32,3 +32,7 @@ groups:
   robosuite: [stack, door]
 # None of these is in the paper; `--tasks all` means every task of the suite.
 paper_groups: []
+# The per-seed metric: the mean of the k highest evaluation success rates (Section 4.1.1).
+top_k: 1
+# The paper's benchmark this suite reproduces (results/paper/*.csv); null: not one of the paper's.
+benchmark: null

@@ -7,5 +7,7 @@ name: smoke
 groups:
   smoke: [button-press-topdown]
 paper_groups: [smoke]
+# Meta-World's protocol (top_k 5), but no benchmark of the paper: `--suite all` leaves it out.
+benchmark: null
 default_budget: quick
 default_policies: [h3dp, dp, dp-blind]
