@@ -49,7 +49,7 @@ def main() -> None:
     print("| eval.batch | wall (s) | vs batch " + str(rows[0][0]) + " | success | same episode lengths |")
     print("|---|---|---|---|---|")
     for batch, seconds, result in rows:
-        same = sum(a["length"] == b["length"] and a["success"] == b["success"]
+        same = sum(a.length == b.length and a.success == b.success
                    for a, b in zip(base.episodes, result.episodes, strict=True))
         print(f"| {batch} | {seconds:.1f} | {base_seconds / seconds:.2f}x | {100 * result.success_rate:.0f}% | "
               f"{same}/{len(result.episodes)} |")
