@@ -13,7 +13,8 @@ torch = require_torch_extra()
 from harness.budgets import parse_options, resolve, with_options  # noqa: E402
 from harness.errors import HarnessError  # noqa: E402
 from harness.policy_factory import build_policy  # noqa: E402
-from harness.report.write import method_key, provenance_note  # noqa: E402
+from harness.report.load import provenance_note  # noqa: E402
+from harness.report.tables import method_key  # noqa: E402
 from policies.dp_dinov2.dinov2_vit import TIMM_REPO, DinoV2ViTS14  # noqa: E402
 
 

@@ -53,15 +53,15 @@ def test_a_run_with_k_or_fewer_evaluations_never_says_top_k():
 
 
 def test_report_caption_says_what_was_computed():
-    from harness.report.write import _top_k_phrase
+    from harness.report.aggregate import top_k_caption
     from harness.runs import CurvePoint
 
     runs = pd.DataFrame({"top_k": [5, 5], "protocol_k": [5, 5],
                          "evaluations": [[CurvePoint(e, 0.5) for e in range(6)],
                                          [CurvePoint(e, 0.5) for e in range(16)]]})
-    assert _top_k_phrase(runs) == "the mean of all 5 (k=5 needs more) / the mean of the 5 highest"
+    assert top_k_caption(runs) == "the mean of all 5 (k=5 needs more) / the mean of the 5 highest"
     quick = pd.DataFrame({"top_k": [1], "protocol_k": [5], "evaluations": [[CurvePoint(e, 0.5) for e in (0, 15, 20)]]})
-    assert _top_k_phrase(quick) == "the highest (k=1: the budget's, below the protocol's 5)"
+    assert top_k_caption(quick) == "the highest (k=1: the budget's, below the protocol's 5)"
 
 
 def test_meta_world_episodes_are_capped_at_the_protocols_200_steps():

@@ -11,7 +11,7 @@ import pytest
 
 from harness.cli import main
 from harness.report import intervals
-from harness.report.write import _method_of, method_key
+from harness.report.tables import method_key, method_of
 from tests.helpers import copy_run_as_current_code
 
 pytest.importorskip("rliable")
@@ -36,7 +36,7 @@ def _runs(scores: dict[str, dict[str, list[float]]]) -> pd.DataFrame:
 def test_intervals_cover_the_mean_and_separate_clear_winners():
     runs = _runs({"h3dp": {"a": [90, 95, 100], "b": [80, 85, 90]},
                   "dp": {"a": [10, 20, 30], "b": [0, 5, 10]}})
-    scores = intervals.score_matrices(runs, _method_of)
+    scores = intervals.score_matrices(runs, method_of)
     matrices, tasks = scores.matrices, scores.tasks
     assert tasks == ["a", "b"] and [m.name for m in matrices] == ["H3DP", "DP"] and not scores.left_out
     h3dp, dp = method_key("h3dp", "cpu"), method_key("dp", "cpu")
@@ -59,7 +59,7 @@ def test_intervals_are_reproducible_and_leave_the_callers_generator_alone(tmp_pa
     np.random.seed(123)
     expected_draw = np.random.rand()
     np.random.seed(123)
-    scores = intervals.score_matrices(runs, _method_of)
+    scores = intervals.score_matrices(runs, method_of)
     first = intervals.aggregate_table(scores.matrices, scores.tasks)[0]
     assert np.random.rand() == expected_draw
     second = intervals.aggregate_table(scores.matrices, scores.tasks)[0]
@@ -70,7 +70,7 @@ def test_intervals_are_reproducible_and_leave_the_callers_generator_alone(tmp_pa
 
 def test_one_seed_gets_no_interval_and_no_improvement_figure(tmp_path):
     single = _runs({"h3dp": {"a": [40]}, "dp": {"a": [35]}})
-    scores = intervals.score_matrices(single, _method_of)
+    scores = intervals.score_matrices(single, method_of)
     matrices = scores.matrices
     cells, _ = intervals.aggregate_table(matrices, scores.tasks)
     assert cells.loc[method_key("dp", "cpu"), "mean"] == "35.0 (n=1)"
@@ -79,7 +79,7 @@ def test_one_seed_gets_no_interval_and_no_improvement_figure(tmp_path):
 
 def test_only_tasks_every_method_has_enter_the_aggregate():
     runs = _runs({"h3dp": {"a": [50, 60, 70], "b": [10, 20]}, "dp": {"a": [30, 40], "c": [90]}})
-    scores = intervals.score_matrices(runs, _method_of)
+    scores = intervals.score_matrices(runs, method_of)
     assert scores.tasks == ["a"] and not scores.left_out
     assert scores.matrices[method_key("h3dp", "cpu")].tolist() == [[0.5], [0.6], [0.7]]
     assert scores.matrices[method_key("dp", "cpu")].tolist() == [[0.3], [0.4]]
@@ -90,11 +90,11 @@ def test_runs_pair_up_by_count_not_by_seed_number_and_every_run_left_out_is_name
     task, not the same seed numbers. Runs beyond its fewest are left out, by name."""
     runs = _runs({"dp": {"a": [30, 40, 50], "b": [60]}})
     runs.loc[runs.task == "b", "seed"] = 7  # seed 7 on b, seeds 0-2 on a
-    scores = intervals.score_matrices(runs, _method_of)
+    scores = intervals.score_matrices(runs, method_of)
     assert scores.matrices[method_key("dp", "cpu")].tolist() == [[0.3, 0.6]]
     assert scores.left_out == ["DP [ours, cpu]: seed 1 on a (as many runs as on its fewest task, b: 1)",
                                "DP [ours, cpu]: seed 2 on a (as many runs as on its fewest task, b: 1)"]
-    lacking = intervals.score_matrices(runs, _method_of, tasks=["a", "z"])
+    lacking = intervals.score_matrices(runs, method_of, tasks=["a", "z"])
     assert not lacking.matrices and lacking.left_out == ["DP [ours, cpu]: no run on z"]
 
 
@@ -129,7 +129,7 @@ def test_a_bound_at_a_tied_extreme_is_marked_and_checks_against_rliable():
 
 
 def _matrices_and_tasks(runs: pd.DataFrame):
-    scores = intervals.score_matrices(runs, _method_of)
+    scores = intervals.score_matrices(runs, method_of)
     return scores.matrices, scores.tasks
 
 
@@ -172,7 +172,7 @@ def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_cod
             older.add(record.code_sha[:7])
     # Each group of older runs (one policy code and budget) is one row, named by the commit of its
     # earliest run; every older metaworld run's group is among the rows.
-    from harness.report.write import load_runs
+    from harness.report.load import load_runs
 
     frame = load_runs(runs)
     for _, group in frame[frame.code_status == "older"].groupby(["policy", "budget", "code_version"]):
@@ -211,7 +211,8 @@ def test_runs_of_one_policy_code_share_a_row_whatever_commit_they_ran_at(tmp_pat
     policy code is a row of its own."""
     import json
 
-    from harness.report.write import aggregate, load_runs
+    from harness.report.aggregate import aggregate
+    from harness.report.load import load_runs
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
     runs_at = [("2222222bbbb", "a" * 64, "2026-12-01T10:00:00+00:00"),  # the first commit, by start time
@@ -233,7 +234,8 @@ def test_a_seed_copied_twice_under_one_runs_root_counts_once(tmp_path, capsys):
     """Two records of one seed (a copy in another folder) make one sample of the row's mean: the later run."""
     import json
 
-    from harness.report.write import aggregate, load_runs
+    from harness.report.aggregate import aggregate
+    from harness.report.load import load_runs
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
     for seed in (0, 1):
@@ -267,7 +269,7 @@ def test_code_status_reads_git():
 def test_a_record_of_todays_policy_files_is_current_even_from_a_dirty_tree():
     """A run records the hash of its policy's source files; the report compares it with today's."""
     from harness.jobs.runner import policy_source_hash
-    from harness.report.write import code_note
+    from harness.report.load import code_note
     from harness.runs import finished_records
 
     record, _ = next((r, p) for r, p in finished_records(ROOT / "results" / "runs") if r.identity.policy == "dp")
@@ -328,7 +330,8 @@ def test_a_seed_recorded_with_and_without_its_policy_hash_counts_once(tmp_path, 
     import json
 
     from harness.jobs.runner import policy_source_hash
-    from harness.report.write import aggregate, load_runs
+    from harness.report.aggregate import aggregate
+    from harness.report.load import load_runs
     from harness.runs import read_record
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu" / "seed_0"
@@ -350,7 +353,8 @@ def test_two_dirty_trees_at_one_commit_are_two_rows(tmp_path):
     commit make two rows, so neither's seed 0 is counted twice in one mean."""
     import json
 
-    from harness.report.write import aggregate, load_runs
+    from harness.report.aggregate import aggregate
+    from harness.report.load import load_runs
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu" / "seed_0"
     for name, source_hash in (("x", "a" * 64), ("y", "b" * 64)):

@@ -75,7 +75,7 @@ def test_unknown_table_is_a_clear_error(tmp_path):
 
 
 def test_summary_average_is_table_1s_aggregation_over_groups():
-    from harness.report.write import summary_table
+    from harness.report.aggregate import summary_table
 
     rows = [("medium", "basketball", 100.0), ("medium", "sweep", 80.0), ("medium", "hammer", 90.0),
             ("hard", "push", 40.0)]
@@ -91,7 +91,7 @@ def test_summary_average_is_table_1s_aggregation_over_groups():
 
 
 def test_a_row_of_older_code_does_not_narrow_the_tasks_the_current_rows_average():
-    from harness.report.write import summary_table
+    from harness.report.aggregate import summary_table
 
     def row(policy, name, task, success, current=True, note=""):
         return {"suite": "metaworld", "group": "medium", "task": task, "policy": policy, "budget": "cpu",
@@ -107,7 +107,8 @@ def test_a_row_of_older_code_does_not_narrow_the_tasks_the_current_rows_average(
 
 
 def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure():
-    from harness.report.write import _run_cost, cost_table
+    from harness.report.aggregate import cost_table
+    from harness.report.load import run_cost
     from harness.runs import RunTimings
 
     class Record:
@@ -117,14 +118,14 @@ def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure(
 
     whole = RunTimings(1800.0, 100, 0.0, True, 3000.0, work_seconds=1500.0, work_cpu_seconds=2900.0)
     old_once = RunTimings(1200.0, 100, 0.0, True)  # older than the CPU and work fields, never resumed
-    assert _run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
-    assert _run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
-    assert all(np.isnan(v) for v in _run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
+    assert run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
+    assert run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
+    assert all(np.isnan(v) for v in run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
     # A record from before `resumed_at_epochs` names no resume: its start and finish tell.
-    assert np.isnan(_run_cost(Record(old_once, resumed=False, finished="2026-12-19T10:00:00+00:00"))["wall_seconds"])
+    assert np.isnan(run_cost(Record(old_once, resumed=False, finished="2026-12-19T10:00:00+00:00"))["wall_seconds"])
     assert RunTimings.work_of([1.0, 2.0]) == 3.0
     assert RunTimings.work_of([1.0, None]) is None  # a row older than the field
-    runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **_run_cost(r)}
+    runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **run_cost(r)}
                          for r in (Record(whole, True), Record(old_once, False), Record(old_once, True))])
     row = by_label(cost_table(runs, "metaworld")).loc["DP [ours, cpu]"]
     assert row.to_dict() == {"runs": "3", "wall (h)": "0.75 (2 of 3 runs measured)", "wall per run (min)": "22.5",

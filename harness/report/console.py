@@ -14,7 +14,8 @@ def ran_table(records: list[RunRecord]) -> str:
     """One Markdown row per finished run, in the order they were planned."""
     import pandas as pd
 
-    from harness.report.write import method_key, run_note
+    from harness.report.load import run_note
+    from harness.report.tables import method_key
 
     rows = []
     for record in records:

@@ -43,6 +43,22 @@ class RowKey:
         return RowKey(self.name, "paper")
 
 
+POLICY_OF_METHOD = {name: policy for policy, name in METHOD_NAMES.items()}
+
+
+def method_key(policy: str, budget: str, note: str = "") -> RowKey:
+    """Our row of a policy or ablation variant at a budget."""
+    from harness.budgets import variants
+
+    name = METHOD_NAMES.get(policy) or variants().get(policy, {}).get("label", policy)
+    return RowKey(name, "ours", budget, note)
+
+
+def method_of(key: tuple[str, str, str]) -> RowKey:
+    """`method_key` of a (policy, budget, note) group key, as the report's groupings give them."""
+    return method_key(*key)
+
+
 def row_label(index) -> str:
     """Any table index entry as text (RowKeys rendered; task or setting names as they are)."""
     return index.label() if isinstance(index, RowKey) else str(index)

@@ -1,0 +1,88 @@
+"""The report's figures: learning curves per suite (with a vision-reliance panel beside each task's
+where runs measured it), in one style per method shared by every figure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness.atomic import write_atomic
+from harness.report import vision
+from harness.report.tables import method_key, ordered
+
+
+def method_styles(methods: list[str]) -> dict[str, dict]:
+    """Colour, marker, dash and drawing order per method label, shared by every figure. Marker and
+    dash differ per method as well as colour: two methods with the same evaluations (the first
+    command's H3DP and DP can both read 0 then 40) would otherwise draw one line over the other.
+    Drawn in the tables' order from the bottom up, the first method's solid line lies under the next
+    one's dashes, so both stay visible where they coincide."""
+    import matplotlib.pyplot as plt
+
+    return {m: {"color": plt.cm.tab10(i % 10), "marker": ("o", "s", "^", "D", "v", "P", "X")[i % 7],
+                "ls": ("-", "--", "-.", ":")[i % 4], "zorder": 3 + i} for i, m in enumerate(methods)}
+
+
+def suite_methods(df: pd.DataFrame) -> list[str]:
+    """The labels of the methods with runs in `df`, in the tables' order."""
+    return [key.label() for key in
+            ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))]
+
+
+def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
+    """Success against epoch per task, mean ± std over seeds; where runs measured vision reliance,
+    each task's panel has a reliance panel beside it (against training step)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    df = runs[runs.suite == suite]
+    tasks = list(dict.fromkeys(df.task))
+    with_vision = bool(df.vision.map(bool).any())
+    per_task = 2 if with_vision else 1
+    cols = min(4 // per_task, len(tasks))
+    rows = int(np.ceil(len(tasks) / cols))
+    fig, axes = plt.subplots(rows, cols * per_task, figsize=(max(7.0, 4.5 * cols * per_task), 3.4 * rows),
+                             squeeze=False)
+    methods = suite_methods(df)
+    styles = method_styles(methods)
+    panels = list(axes.flat)
+    for index, task in enumerate(tasks):
+        ax = panels[index * per_task]
+        for (policy, budget, note), group in df[df.task == task].groupby(["policy", "budget", "note"]):
+            curves = pd.DataFrame([{e.epoch: 100 * e.success_rate for e in evals}
+                                   for evals in group.evaluations]).sort_index(axis=1)
+            mean, std = curves.mean(), curves.std(ddof=0).fillna(0)
+            label = method_key(policy, budget, note).label()
+            ax.plot(mean.index, mean.values, ms=4, mfc="none", label=label, **styles[label])
+            ax.fill_between(mean.index, mean - std, mean + std, color=styles[label]["color"], alpha=0.2)
+            if with_vision:
+                vision.draw_reliance(panels[index * per_task + 1], group, styles[label], label)
+        ax.set_title(task)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("success (%)")
+        ax.set_ylim(-3, 103)
+        ax.grid(alpha=0.3)
+        if with_vision:
+            reliance = panels[index * per_task + 1]
+            reliance.set_title(f"{task}: vision reliance")
+            reliance.set_xlabel("training step")
+            reliance.set_ylabel("(shuffled - true) / true loss")
+            reliance.axhline(0, color="black", lw=0.8)
+            reliance.grid(alpha=0.3)
+    for ax in panels[len(tasks) * per_task:]:
+        ax.axis("off")
+    # One legend for the figure, below the panels, in the tables' method order.
+    handles = {h.get_label(): h for ax in axes.flat for h in ax.get_lines() if not h.get_label().startswith("_")}
+    fig.legend([handles[m] for m in methods if m in handles], [m for m in methods if m in handles],
+               loc="lower center", ncol=min(4, len(methods)), fontsize=8, frameon=False)
+    title = "evaluation success during training" + (" and vision reliance" if with_vision else "")
+    fig.suptitle(f"{suite}: {title} (mean ± std over seeds)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.06 + 0.04 * ((len(methods) - 1) // 4), 1, 1))
+    path = out / f"learning_curves_{suite}.png"
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))  # the legend below stays inside
+    plt.close(fig)
+    return path

@@ -1,0 +1,200 @@
+"""Finished runs as the report reads them: one row per run with its provenance (which policy code
+trained it, against this checkout's) and its cost, and the expert-success measurements beside them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness import provenance, registry
+from harness.budgets import base_policy
+from harness.errors import HarnessError
+from harness.provenance import REPO_ROOT
+from harness.runs import run_records
+
+# A run's record is stamped `started` just before its timer starts: a one-session run's start and
+# finish lie no further apart than its session's seconds and this.
+ONE_SESSION_SLACK_SECONDS = 60
+
+
+def provenance_note(policy_provenance: dict) -> str:
+    """What a reader must see beside the method name (e.g. an encoder left at random initialisation)."""
+    return "random init" if policy_provenance.get("encoder_weights") == "random" else ""
+
+# "uncommitted" names the policy files' hash too: two dirty trees at one commit are two codes.
+CODE_NOTES = {"older": "older code {sha}", "uncommitted": "uncommitted code {sha}, policy files {files}",
+              "unknown": "code {sha} unknown here"}
+
+
+def _code_note(status: str, sha: str, files_hash: str | None) -> str:
+    """CODE_NOTES' text of a code origin ("" for this checkout's code)."""
+    files = files_hash[:8] if files_hash else "unrecorded"
+    return CODE_NOTES[status].format(sha=sha, files=files) if status else ""
+
+
+@dataclass(frozen=True)
+class CodeOrigin:
+    """Which policy code a run trained with, against this checkout's."""
+
+    status: str  # "" (this checkout's policy code), or a key of CODE_NOTES
+    files_hash: str | None  # its policy files' source hash (recorded, else read from git); None: not known;
+    # "" for a policy from an outside package (not this repository's to compare)
+    code_sha: str  # the commit it ran at, as recorded
+
+    @property
+    def sha(self) -> str:
+        """The commit, 7 digits, as the notes print it."""
+        return self.code_sha[:7]
+
+    @property
+    def version(self) -> str:
+        """What names that code: its policy files' hash where known, else its commit."""
+        return self.files_hash if self.files_hash is not None else f"commit {self.code_sha}"
+
+    @property
+    def note(self) -> str:
+        """CODE_NOTES' text ("" for this checkout's code)."""
+        return _code_note(self.status, self.sha, self.files_hash)
+
+
+def code_origin(record) -> CodeOrigin:
+    """Whether a run trained on this checkout's policy code: the same source files (its policy's
+    modules and what they import from this repository) or not. A record holds the hash of those
+    files; an older record without it is compared through git (its commit against HEAD). The
+    harness's own files are not compared."""
+    from harness.policy_factory import policy_source_files
+
+    files = policy_source_files(record.identity.policy)
+    if not files and registry.module_of("policies", base_policy(record.identity.policy)):
+        return CodeOrigin("", "", record.code_sha)  # a policy from an outside package: not this repository's to compare
+    files_hash = record.policy_source_hash
+    if files_hash is not None and files:
+        if files_hash == provenance.source_hash(files):
+            return CodeOrigin("", files_hash, record.code_sha)
+        status = "uncommitted" if record.code_sha.endswith("-dirty") else "older"
+    else:
+        status = provenance.code_status(record.code_sha, files)
+        if status == "current":  # today's hash, as a record holding it would: one seed, one version
+            return CodeOrigin("", provenance.source_hash(files), record.code_sha)
+        files_hash = provenance.source_hash_at(record.code_sha, files) if status == "older" else None
+    return CodeOrigin(status, files_hash or None, record.code_sha)
+
+
+def code_note(record) -> str:
+    """Beside a run trained by other code than this checkout's: `older code <sha>` when its policy's
+    source files differ from today's, `uncommitted code <sha>` when they differ and it ran on a dirty
+    tree (`, policy files <hash>`: two dirty trees at one commit are two codes), `code <sha> unknown
+    here` when that cannot be told."""
+    return code_origin(record).note
+
+
+def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
+    """The rows of today's policy code, which pick the tasks methods share; all rows when none is."""
+    return frame[frame.current_code] if frame.current_code.any() else frame
+
+
+def join_notes(*notes: str) -> str:
+    """A row's note from its parts (provenance, code), the empty ones left out."""
+    return ", ".join(n for n in notes if n)
+
+
+def run_note(record) -> str:
+    """The note of one run on its own (the console's table): its provenance note and its code note."""
+    return join_notes(provenance_note(record.policy_provenance), code_note(record))
+
+
+def _task_episode_cap(record) -> int:
+    """The protocol's episode cap of a run's task, from its suite config (ManiSkill's tasks name
+    their own); the suite-level cap when the suite cannot be built here."""
+    try:
+        return registry.get("suites", record.identity.suite)(record.suite_config).episode_cap(record.identity.task)
+    except HarnessError:
+        return record.suite_config.max_episode_steps
+
+
+def load_runs(runs_root: Path) -> pd.DataFrame:
+    """One row per finished run (each record left out, as unfinished or failed, is named). Runs of one
+    policy code (the same source hash) share one note, and so one table row, whichever commits they
+    ran at: the note names the first commit they ran at (by start time) and counts the others, over
+    the runs of that policy and budget in every suite."""
+    rows = []
+    for record, path in run_records(runs_root):
+        if not record.finished_ok:
+            print(f"note: {path} is left out: status {record.status!r}"
+                  + ("" if record.status != "complete" else ", no top-k success"))
+            continue
+        identity, origin = record.identity, code_origin(record)
+        rows.append({"suite": identity.suite, "group": record.group, "task": identity.task,
+                     "policy": identity.policy, "budget": identity.budget, "seed": identity.seed,
+                     "success": 100 * record.success_top_k, "top_k": record.top_k,
+                     "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
+                     "protocol_k": record.suite_config.top_k, "benchmark": record.suite_config.benchmark,
+                     "evaluations": record.evaluations, "provenance_note": provenance_note(record.policy_provenance),
+                     "code_status": origin.status, "code_version": origin.version,
+                     "code_files_hash": origin.files_hash, "code_sha": origin.sha,
+                     "current_code": not origin.status, "started": record.started,
+                     "episodes": record.config.eval.episodes,
+                     "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
+                     "vision": record.vision, "layouts": record.layouts,
+                     **run_cost(record), "path": str(path)})
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        return frame
+    frame = _latest_of_repeated_seeds(frame)
+
+    def first_commit_and_count(group: pd.DataFrame) -> str:
+        shas = list(dict.fromkeys(group.sort_values("started", kind="stable").code_sha))
+        return shas[0] + (f" +{len(shas) - 1}" if len(shas) > 1 else "")
+
+    keys = ["policy", "budget", "code_status", "code_version"]
+    named = frame.groupby(keys, sort=False)[["started", "code_sha"]].apply(first_commit_and_count).rename("commits")
+    commits = frame.join(named, on=keys).commits
+    frame["note"] = [join_notes(provenance, _code_note(status, sha, files_hash)) for provenance, status, sha, files_hash
+                     in zip(frame.provenance_note, frame.code_status, commits, frame.code_files_hash, strict=True)]
+    return frame
+
+
+def run_cost(record) -> dict[str, float]:
+    """A finished run's wall and CPU seconds over all its sessions: its recorded work (training and
+    evaluations), else, for a record older than that field that ran in one session, that session's
+    (set-up included); NaN where neither is known. One session: no resume recorded, and its start
+    and finish no further apart than that session's time and some set-up (records from before
+    `resumed_at_epochs` name no resume)."""
+    timings = record.timings
+    if timings is None:
+        return {"wall_seconds": np.nan, "cpu_seconds": np.nan}
+    span = ((datetime.fromisoformat(record.finished) - datetime.fromisoformat(record.started)).total_seconds()
+            if record.started and record.finished else float("inf"))  # no times: not known to be one session
+    one_session = not record.resumed_at_epochs and span <= timings.seconds_this_session + ONE_SESSION_SLACK_SECONDS
+    cost = {}
+    for key, work, session in (("wall_seconds", timings.work_seconds, timings.seconds_this_session),
+                               ("cpu_seconds", timings.work_cpu_seconds, timings.cpu_seconds_this_session)):
+        value = work if work is not None else session if one_session else None
+        cost[key] = np.nan if value is None else value
+    return cost
+
+
+def _latest_of_repeated_seeds(frame: pd.DataFrame) -> pd.DataFrame:
+    """One run per seed of a row: a seed run twice by the same policy code (two copies of a record, a
+    rerun in another folder) would otherwise count twice in its mean. The later run is kept, and each
+    one left out is named."""
+    identity = ["suite", "task", "policy", "budget", "seed", "code_status", "code_version"]
+    ordered = frame.sort_values("started", kind="stable")
+    repeated = ordered.duplicated(identity, keep="last")
+    kept = ordered[~repeated].set_index(identity).path
+    for _, row in ordered[repeated].iterrows():
+        print(f"warning: {row.path} repeats seed {row.seed} of {row.policy} on {row.suite}/{row.task} "
+              f"({row.budget}); the report uses the later run, {kept[tuple(row[identity])]}")
+    return frame[~frame.index.isin(ordered[repeated].index)]
+
+
+def expert_csvs(runs_root: Path) -> dict[str, pd.DataFrame]:
+    found = {}
+    for folder in (REPO_ROOT / "results", runs_root):  # the runs root's own measurement wins
+        for path in sorted(Path(folder).glob("expert_success_*.csv")):
+            found[path.stem.removeprefix("expert_success_")] = pd.read_csv(path)
+    return found
