@@ -510,6 +510,16 @@ class RLExpert:
     def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         return self._model.predict(self._transform(obs["state"]), deterministic=True)[0].astype(np.float32)
 
+    @classmethod
+    def train(cls, suite, task: str, algo: str, steps: int, *, seed: int, n_envs: int, eval_every: int,
+              eval_episodes: int, hyperparameters: dict[str, Any], out: Path | None, restart: bool,
+              progress: bool) -> dict[str, Any]:
+        """`harness expert train`, which reaches this expert through the registry (`<suite>-rl`): trains
+        it on the task and returns its expert.json record."""
+        config = RLTrainingConfig(suite.name, task, algo, steps, seed=seed, n_envs=n_envs, eval_every=eval_every,
+                                  eval_episodes=eval_episodes, hyperparameters=hyperparameters)
+        return train_expert(suite, config, out, restart=restart, progress=progress)
+
 
 def _suite_expert(name: str) -> type[RLExpert]:
     doc = f"A stable-baselines3 agent trained on the state of a task of the {name} suite (harness expert train)."

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import logging
 import signal
@@ -16,9 +15,11 @@ import yaml
 
 from harness import registry, seeding
 from harness.atomic import ensure_output_dir
+from harness.budgets import BUDGET_NAMES
 from harness.devices import DEVICE_CHOICES, PRECISIONS, check_device_spec, resolve_device
 from harness.errors import HarnessError
 from harness.jobs import BACKENDS as BACKEND_NAMES
+from harness.report.comparisons import TABLE_NAMES
 from harness.suites.base import DEFAULT_BUDGET, DEFAULT_POLICIES
 from harness.train.loggers import LOGGERS
 
@@ -68,6 +69,7 @@ def _image_size(text: str | None) -> tuple[int, int] | None:
     return height, width
 
 
+BUDGET_CHOICES = " | ".join(BUDGET_NAMES) + " | a budget .yaml"
 # Upper bounds that keep a typo from planning a job no machine holds (the paper: 3 seeds, 20 episodes).
 MAX_SEEDS_PER_RUN = 100
 MAX_EPISODES = seeding.EPISODES_PER_SEED
@@ -169,15 +171,15 @@ def _hyperparameter(text: str) -> tuple[str, object]:
 
 
 def cmd_expert_train(args: argparse.Namespace) -> int:
-    from experts.sb3_rl import RLTrainingConfig, train_expert
-
     suite = _suite(args.suite)
     suite.check_task(args.task)
-    config = RLTrainingConfig(suite.name, args.task, args.algo, args.steps, seed=args.seed, n_envs=args.envs,
-                              eval_every=args.eval_every, eval_episodes=args.eval_episodes,
-                              hyperparameters=dict(args.hp))
-    record = train_expert(suite, config, Path(args.out) if args.out else None, restart=args.restart,
-                          progress=not args.quiet)
+    name = f"{suite.name}-rl"  # the suite's RL expert, as `harness collect --expert <suite>-rl` names it
+    train = getattr(registry.get("experts", name), "train", None)
+    if train is None:
+        raise HarnessError(f"expert {name} is not one `harness expert train` can train")
+    record = train(suite, args.task, args.algo, args.steps, seed=args.seed, n_envs=args.envs,
+                   eval_every=args.eval_every, eval_episodes=args.eval_episodes, hyperparameters=dict(args.hp),
+                   out=Path(args.out) if args.out else None, restart=args.restart, progress=not args.quiet)
     print(f"expert {record['algorithm']} on {suite.name}/{args.task}: best success "
           f"{100 * record['success']:.1f}% over {args.eval_episodes} selection episodes (the agent of step "
           f"{record['expert_steps']}) after {record['steps']} steps "
@@ -190,7 +192,9 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
 
     suite = _suite(args.suite)
     tasks = suite.resolve_tasks(args.tasks)
-    missing = _expert_reasons(suite, tasks)  # every task's expert, before the first is measured
+    from harness.jobs.plan import expert_reasons
+
+    missing = expert_reasons(suite, tasks)  # every task's expert, before the first is measured
     if missing:
         raise HarnessError(f"no expert for {', '.join(missing)} here: {next(iter(missing.values()))}")
     ensure_output_dir(Path(args.out), "--out")
@@ -198,144 +202,21 @@ def cmd_expert_success(args: argparse.Namespace) -> int:
     return 0
 
 
-def _expert_reasons(suite, tasks: list[str]) -> dict[str, str]:
-    """Tasks the suite's expert cannot demonstrate here (e.g. an RL expert not yet trained), from the
-    expert's own `unavailable(task)` where it has one, with the reason."""
-    check = getattr(registry.get("experts", suite.config.expert), "unavailable", None)
-    reasons = {task: check(task) for task in tasks} if check else {}
-    return {task: reason for task, reason in reasons.items() if reason}
-
-
-def _expert_unavailable(suite) -> str | None:
-    """Why the suite cannot run at all for want of an expert: none of its runnable paper tasks has one."""
-    tasks = [t for t in suite.paper_tasks if not suite.task_unavailable(t)]
-    missing = _expert_reasons(suite, tasks)
-    if not missing or len(missing) < len(tasks):
-        return None
-    return f"{len(missing)} of its tasks lack an expert here ({', '.join(missing)}): {next(iter(missing.values()))}"
-
-
-def _runnable_tasks(suite, tasks: list[str], skipped: list[tuple[str, str]]) -> list[str]:
-    """`tasks` less those that cannot run here (the suite's own reasons first, e.g. missing assets or a
-    simulator the paper used that this suite lacks, then a missing expert), each added to `skipped`."""
-    runnable = []
-    experts = _expert_reasons(suite, tasks)
-    for task in tasks:
-        reason = suite.task_unavailable(task) or experts.get(task)
-        if reason:
-            skipped.append((f"task {suite.name}/{task}", reason))
-        else:
-            runnable.append(task)
-    return runnable
-
-
-def _suites(spec: str) -> tuple[list, list[tuple[str, str]]]:
-    """The suites to run and, for `all` (the paper's benchmarks), what is left out and why: installed
-    suites outside the paper or whose simulator is missing, and the paper's benchmarks no suite of
-    this installation covers."""
-    from harness.report.paper import BENCHMARK_OF_SUITE
-
-    if spec != "all":
-        return [_suite(name) for name in spec.split(",")], []
-    suites, skipped, installed = [], [], set()
-    for name in (n for n in registry.names("suites") if n != "smoke"):
-        installed.add(BENCHMARK_OF_SUITE.get(name))
-        try:
-            suite = _suite(name)
-        except HarnessError as exc:
-            skipped.append((f"suite {name}", str(exc)))
-            continue
-        if not suite.config.paper_groups:
-            skipped.append((f"suite {name}", f"not a benchmark of the paper; run it by name (--suite {name})"))
-            continue
-        reason = suite.unavailable() or _expert_unavailable(suite)
-        if reason:
-            skipped.append((f"suite {name} ({len(suite.paper_tasks)} tasks)", reason))
-        else:
-            suites.append(suite)
-    for benchmark in sorted(set(BENCHMARK_OF_SUITE.values()) - installed):
-        skipped.append((f"benchmark {benchmark}", "no suite for it is installed (not yet built here)"))
-    return suites, skipped
-
-
-def _policies(spec: str) -> list[str]:
-    from harness.budgets import base_policy
-
-    names = [p.strip() for p in spec.split(",") if p.strip()]
-    if not names:
-        raise HarnessError(f"--policies {spec!r} names no policy")
-    for name in names:
-        registry.get("policies", base_policy(name))  # unknown names fail here, before any work
-    return names
-
-
-def _run_defaults(suites: list) -> tuple[str, list[str]]:
-    """The budget and policies `harness run` uses without --budget / --policies: the suite's own
-    (the smoke suite: H3DP vs DP at the `quick` budget) when every suite run agrees, else the
-    paper's Table 1 methods at the `cpu` budget."""
-    budgets = {s.config.default_budget for s in suites}
-    policies = {tuple(s.config.default_policies) for s in suites}
-    budget = budgets.pop() if len(budgets) == 1 else DEFAULT_BUDGET
-    return budget, list(policies.pop() if len(policies) == 1 else DEFAULT_POLICIES)
-
-
-def _default_policies_phrase(policies: list[str]) -> str:
-    return ("the paper's Table 1 methods and the blind control" if tuple(policies) == DEFAULT_POLICIES
-            else "the suite's comparison")
-
-
-def _seeds(args: argparse.Namespace) -> list[int]:
-    last = args.first_seed + args.seeds - 1
-    if last > seeding.MAX_SEED:
-        raise HarnessError(f"--first-seed {args.first_seed} with --seeds {args.seeds} reaches seed {last}; "
-                           f"seeds end at {seeding.MAX_SEED}")
-    return list(range(args.first_seed, last + 1))
-
-
-def _configured(config, suite, args: argparse.Namespace):
-    """The command line's settings over the budget's: --camera, --precision."""
-    config = _with_camera(config, suite, args)
-    if args.precision is not None and args.precision != config.train.precision:
-        config = dataclasses.replace(config, train=dataclasses.replace(config.train, precision=args.precision))
-    return config
-
-
-def _with_camera(config, suite, args: argparse.Namespace):
-    """`--camera NAME`: another camera of the suite for demos and evaluation (changes the config hash)."""
-    if args.camera is None or args.camera == suite.config.camera:
-        return config
-    if args.camera not in suite.config.cameras:
-        raise HarnessError(f"unknown camera {args.camera!r} for suite {suite.name}; known: "
-                           f"{', '.join(suite.config.cameras)}")
-    return dataclasses.replace(config, camera=args.camera)
-
-
 def _run_locations(args: argparse.Namespace) -> None:
     ensure_output_dir(Path(args.out), "--out")
     ensure_output_dir(Path(args.data), "--data")
 
 
-def _options(args: argparse.Namespace, policies: list[str]) -> dict:
-    from harness.budgets import parse_options
-
-    options = parse_options(args.option)
-    stray = sorted(set(options) - set(policies))
-    if stray:
-        raise HarnessError(f"--option names {', '.join(stray)}, which is not among the policies run "
-                           f"({', '.join(policies)})")
-    return options
-
-
 def cmd_train(args: argparse.Namespace) -> int:
-    from harness.budgets import resolve, with_options
+    from harness.jobs import plan
     from harness.jobs.runner import run_one
     from harness.policy_factory import policy_config
 
     suite = _suite(args.suite)
-    _policies(args.policy)
-    options = _options(args, [args.policy])
-    config = _configured(with_options(resolve(args.budget, suite.name, args.policy,
-                                              suite.group_of(suite.check_task(args.task))), options), suite, args)
+    plan.check_policies(args.policy)
+    options = plan.check_options(args.option, [args.policy])
+    config = plan.run_config(args.budget, suite, suite.check_task(args.task), args.policy, options, args.camera,
+                             args.precision)
     resolve_device(args.device)
     policy_config(config)  # a bad policy option fails here, before any work
     _run_locations(args)
@@ -345,34 +226,28 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from harness.budgets import budget_resources, resolve, with_options
-    from harness.jobs import backends, grid
+    from harness.budgets import budget_resources
+    from harness.jobs import backends, grid, plan
     from harness.policy_factory import policy_config
     from harness.report.console import ran_table, where_lines
     from harness.report.write import write_report
     from harness.runs import RunDir
 
     started = time.perf_counter()
-    suites, skipped = _suites(args.suite)
-    default_budget, default_policies = _run_defaults(suites)
-    policies = _policies(args.policies or ",".join(default_policies))
+    suites, skipped = plan.select_suites(args.suite)
+    default_budget, default_policies = plan.run_defaults(suites)
+    policies = plan.check_policies(args.policies or ",".join(default_policies))
     if args.policies is None:
-        print(f"policies: {','.join(policies)} (default: {_default_policies_phrase(default_policies)}; "
+        print(f"policies: {','.join(policies)} (default: {plan.default_policies_phrase(default_policies)}; "
               "--policies to choose)")
-    options = _options(args, policies)
-    seeds = _seeds(args)
+    options = plan.check_options(args.option, policies)
+    seeds = plan.seed_range(args.first_seed, args.seeds)
     budget = args.budget or default_budget
     if args.budget is None:
         print(f"budget: {budget} (default; --budget paper for the paper's settings, a GPU/cluster job)")
-    # Every config is resolved before any work, so a bad budget fails at once.
-    tasks = {suite.name: _runnable_tasks(suite, suite.resolve_tasks(args.tasks) if args.tasks else suite.paper_tasks,
-                                         skipped) for suite in suites}
-    jobs = [grid.TrainJob(suite, task, config, seed) for suite in suites
-            for task in tasks[suite.name]
-            for policy in policies
-            for config in [_configured(with_options(resolve(budget, suite.name, policy, suite.group_of(task)),
-                                                    options), suite, args)]
-            for seed in seeds]
+    tasks = {suite.name: plan.runnable_tasks(suite, suite.resolve_tasks(args.tasks) if args.tasks
+                                             else suite.paper_tasks, skipped) for suite in suites}
+    jobs = plan.train_jobs(suites, tasks, policies, seeds, budget, options, args.camera, args.precision)
     if not jobs and skipped:
         raise HarnessError("nothing to run here: " + "; ".join(f"{what}: {why}" for what, why in skipped))
     for config in {job.config.hash(): job.config for job in jobs}.values():
@@ -427,13 +302,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_bench_inference(args: argparse.Namespace) -> int:
     from harness.evaluate.speed import bench_inference
+    from harness.jobs.plan import check_options, check_policies
     from harness.report.markdown import to_markdown
 
-    policies = _policies(args.policies)
+    policies = check_policies(args.policies)
     resolve_device(args.device)
     ensure_output_dir(Path(args.out), "--out")
-    table = bench_inference(args.suite, args.task, policies, args.budget, args.steps, _options(args, policies),
-                            Path(args.out), threads=args.threads, progress=not args.quiet, device=args.device)
+    options = check_options(args.option, policies)
+    table = bench_inference(args.suite, args.task, policies, args.budget, args.steps, options, Path(args.out),
+                            threads=args.threads, progress=not args.quiet, device=args.device)
     print(to_markdown(table[["policy", "mode", "fps", "vs_sync", "inference_ms", "env_step_ms"]]))
     print(f"wrote {Path(args.out) / 'inference_speed.csv'}")
     return 0
@@ -562,21 +439,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", required=True)
     p.add_argument("--policy", required=True)
     p.add_argument("--seed", type=_count(0, seeding.MAX_SEED), default=0)
-    p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | path to a budget .yaml")
+    p.add_argument("--budget", default="cpu", help=f"{BUDGET_CHOICES} (default cpu)")
     _add_run_location(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("run", help="collect (cached), train, evaluate and report for every task/policy/seed")
     p.add_argument("--suite", required=True, help="a suite, a comma list, or 'all'")
     p.add_argument("--tasks", help="tasks or groups (default: the suite's paper tasks)")
-    p.add_argument("--policies", help="comma list (default: the suite's comparison; the smoke suite's is "
-                                      "h3dp,dp, every other suite's the paper's Table 1 methods "
-                                      "h3dp,dp,dp_depth,dp3)")
+    p.add_argument("--policies", help="comma list (default: the suite's comparison, `default_policies` of its "
+                                      f"YAML: {','.join(DEFAULT_POLICIES)} unless the suite names its own, as "
+                                      "smoke does)")
     p.add_argument("--seeds", type=_count(1, MAX_SEEDS_PER_RUN), default=1,
                    help="number of training seeds (paper: 3)")
     p.add_argument("--first-seed", type=_count(0, seeding.MAX_SEED), default=0)
-    p.add_argument("--budget", help="smoke | quick | cpu | paper | a .yaml (default: the suite's; quick for "
-                                    "--suite smoke, else cpu)")
+    p.add_argument("--budget", help=f"{BUDGET_CHOICES} (default: the suite's `default_budget`, {DEFAULT_BUDGET} "
+                                    "unless it names its own, as smoke does)")
     p.add_argument("--backend", choices=BACKEND_NAMES, default="local",
                    help="local: one run after another in this process (default); ray: a local Ray, or the "
                         "cluster at --address / RAY_ADDRESS")
@@ -609,7 +486,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--suite", default="metaworld")
     p.add_argument("--task", default="button-press-topdown")
     p.add_argument("--policies", default="dp,dp3,h3dp")
-    p.add_argument("--budget", default="cpu", help="smoke | cpu | paper | a .yaml (model sizes)")
+    p.add_argument("--budget", default="cpu", help=f"{BUDGET_CHOICES} (model sizes; default cpu)")
     p.add_argument("--steps", type=_count(1, 1_000_000), default=200, help="environment steps per policy and mode")
     p.add_argument("--out", default="runs/bench", help="writes inference_speed.csv here (the report reads it)")
     p.add_argument("--device", type=_device, default="cpu", help=f"{DEVICE_CHOICES} (default cpu)")
@@ -629,10 +506,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("report", help="tables (LaTeX, Markdown, CSV) and figures from finished runs")
     p.add_argument("--runs", default="runs")
-    p.add_argument("--out", default="results/generated")
+    p.add_argument("--out", default="runs/report", help="where the tables go (default: runs/report, where "
+                                                         "`harness run` writes them)")
     p.add_argument("--table", action="append", help="table name(s), comma list or repeated (default: all); "
-                   "summary, per_task, expert, ablation_components, ablation_layers, gmm_layering, carp, dino, "
-                   "dp3_segmentation, depth_layering_only, inference_speed")
+                   + ", ".join(TABLE_NAMES))
     p.add_argument("--all", action="store_true", help="every table (the default)")
     p.add_argument("--compare-paper", action="store_true", help="add a column: ours minus the paper's")
     p.add_argument("--ci", action="store_true",

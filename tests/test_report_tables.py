@@ -7,6 +7,7 @@ import pytest
 
 from harness.errors import HarnessError
 from harness.report import tables
+from harness.report.comparisons import COMPARISONS
 from harness.report.write import write_report
 
 
@@ -22,7 +23,7 @@ def by_label(table: pd.DataFrame) -> pd.DataFrame:
 def test_comparison_rows_come_from_runs_and_the_paper_with_dashes_where_missing():
     ours = aggregated([{"policy": "dp3", "budget": "cpu", "task": "push", "success_mean": 90.0},
                        {"policy": "dp3", "budget": "cpu", "task": "button-press-topdown", "success_mean": 80.0}])
-    keyed_cells, keyed_means = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    keyed_cells, keyed_means = tables.comparison_table(COMPARISONS["dp3_segmentation"], ours)
     assert keyed_cells.index[0] == tables.RowKey("DP3", "ours", "cpu") and keyed_cells.index[2].paper() == \
         tables.RowKey("DP3", "paper")
     cells, means = by_label(keyed_cells), by_label(keyed_means)
@@ -45,13 +46,13 @@ def test_a_task_with_seeds_of_current_and_older_code_shows_the_current_codes():
     ours = aggregated([{**older, "task": "push", "success_mean": 50.0},
                        {"policy": "dp3", "budget": "cpu", "task": "push", "success_mean": 90.0},
                        {**older, "task": "soccer", "success_mean": 70.0}])
-    cells, _ = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    cells, _ = tables.comparison_table(COMPARISONS["dp3_segmentation"], ours)
     assert cells.index[0].note == "older code abc"
     assert cells.iloc[0]["push"] == "90.0" and cells.iloc[0]["soccer"] == "70.0"
 
 
 def test_ablation_rows_use_the_papers_printed_average():
-    cells, means = map(by_label, tables.comparison_table(tables.COMPARISONS["ablation_components"],
+    cells, means = map(by_label, tables.comparison_table(COMPARISONS["ablation_components"],
                                                          aggregated([]).reindex(columns=["policy", "budget", "note",
                                                                                          "task", "success_mean",
                                                                                          "success_std"])))

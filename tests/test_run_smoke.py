@@ -178,7 +178,7 @@ def test_report_writes_every_table_and_the_latex_compiles(smoke_run, tmp_path):
     import shutil
     import subprocess
 
-    from harness.report.write import TABLE_NAMES
+    from harness.report.comparisons import TABLE_NAMES
 
     _, root = smoke_run
     out = tmp_path / "report"

@@ -25,9 +25,10 @@ def aggregate(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def paper_rows(suites: list[str]) -> pd.DataFrame:
+def paper_rows(runs: pd.DataFrame) -> pd.DataFrame:
+    """The paper's per-task rows of the benchmarks our runs' suites reproduce (their YAML's `benchmark`)."""
     table = paper.load("results_per_task")
-    benchmarks = {paper.BENCHMARK_OF_SUITE[s]: s for s in suites if s in paper.BENCHMARK_OF_SUITE}
+    benchmarks = {} if runs.empty else {b: s for s, b in zip(runs.suite, runs.benchmark, strict=True) if b}
     table = table[table.benchmark.isin(benchmarks)]
     return pd.DataFrame({
         "suite": table.benchmark.map(benchmarks), "group": table.group.str.lower(), "task": table.task,

@@ -9,13 +9,14 @@ from harness.provenance import REPO_ROOT
 
 PAPER_DIR = REPO_ROOT / "results" / "paper"
 
-# Our suite names -> the `benchmark` column of the paper's CSVs.
-BENCHMARK_OF_SUITE = {"metaworld": "MetaWorld", "adroit": "Adroit", "maniskill": "ManiSkill",
-                      "dexart": "DexArt", "robotwin": "RoboTwin"}
-
 
 def load(table: str) -> pd.DataFrame:
     path = PAPER_DIR / f"{table}.csv"
     if not path.exists():
         raise HarnessError(f"paper table {path} is missing; it ships with the repository under results/paper/")
     return pd.read_csv(path)
+
+
+def benchmarks() -> list[str]:
+    """The paper's benchmarks, as its per-task table names them (a suite's YAML `benchmark` is one)."""
+    return list(dict.fromkeys(load("results_per_task").benchmark))

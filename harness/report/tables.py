@@ -16,7 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from harness import registry
+from harness.errors import HarnessError
 from harness.report import paper
+from harness.report.comparisons import ComparisonSpec
 
 METHOD_NAMES = {"h3dp": "H3DP", "dp": "DP", "dp_depth": "DP (w/ depth)", "dp3": "DP3", "carp": "CARP",
                 "dp_dinov2": "DP-DINOv2"}
@@ -78,39 +81,6 @@ def ordered(keys) -> list:
                 row.label())
 
     return sorted(keys, key=key)
-
-
-@dataclass(frozen=True)
-class ComparisonSpec:
-    name: str
-    caption: str
-    paper_file: str  # ablations | other_tables
-    paper_table: str  # the `table` column of that file
-    rows: tuple[tuple[str, tuple[str, ...]], ...]  # (row label as in the paper, our policies in preference order)
-
-
-COMPARISONS = {spec.name: spec for spec in (
-    ComparisonSpec("ablation_components", "Ablation on H3DP's hierarchical components (Table 4)", "ablations",
-                   "hierarchical_components",
-                   (("H3DP", ("h3dp",)), ("w/o depth layering", ("h3dp-no-layering",)),
-                    ("w/o hierarchical action", ("h3dp-no-hierarchical",)),
-                    ("w/o multi-scale representation", ("h3dp-no-multiscale",)), ("DP (w/ depth)", ("dp_depth",)))),
-    ComparisonSpec("ablation_layers", "Ablation on the number of depth layers N (Table 5)", "ablations", "num_layers",
-                   tuple((f"N={n}", (f"h3dp-n{n}",)) for n in range(1, 7))),
-    ComparisonSpec("gmm_layering", "Depth layering by linear-increasing bins vs. a GMM (Appendix E.3)", "ablations",
-                   "gmm_layering", (("H3DP", ("h3dp",)), ("H3DP-GMM", ("h3dp-gmm",)), ("H3DP (N=1)", ("h3dp-n1",)))),
-    ComparisonSpec("carp", "Comparison with CARP (Appendix E)", "other_tables", "carp",
-                   (("H3DP", ("h3dp",)), ("CARP", ("carp",)), ("DP", ("dp",)))),
-    ComparisonSpec("dino", "Comparison with DP using a DINOv2 encoder (Appendix E.4)", "other_tables", "dino",
-                   (("H3DP", ("h3dp",)), ("DP", ("dp",)), ("DP-DINOv2", ("dp_dinov2",)))),
-    ComparisonSpec("dp3_segmentation", "DP3 with and without ideal point-cloud segmentation (Appendix E.5)",
-                   "other_tables", "dp3_segmentation",
-                   (("DP3", ("dp3",)), ("DP3 (w/o ideal segmentation)", ("dp3-no-ideal",)))),
-    ComparisonSpec("depth_layering_only", "H3DP with depth layering only (Appendix E.6)", "other_tables",
-                   "depth_layering_only",
-                   (("H3DP (only w/ depth layering)", ("h3dp-layering-only",)), ("DP (w/ depth)", ("dp_depth",)),
-                    ("DP3", ("dp3",)))),
-)}
 
 
 def paper_long(spec: ComparisonSpec) -> tuple[pd.DataFrame, dict[str, float]]:
@@ -187,7 +157,7 @@ def expert_table(expert_csvs: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, pd
     reference = paper.load("expert_success")
     rows = []
     for suite, table in expert_csvs.items():
-        benchmark = paper.BENCHMARK_OF_SUITE.get(suite, suite)
+        benchmark = _benchmark(suite)
         paper_rate = reference[reference.benchmark == benchmark].set_index("task").success_rate
         for row in table.to_dict("records"):
             rows.append({"suite": suite, "group": row["group"], "task": row["task"], "attempts": int(row["attempts"]),
@@ -202,6 +172,15 @@ def expert_table(expert_csvs: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, pd
     cells.loc["mean"] = ["", format_cell(df["ours"].mean()), format_cell(df["paper"].mean()), _signed(df["Δ"].mean())]
     means.loc["mean"] = [df["ours"].mean(), df["paper"].mean()]
     return cells, means
+
+
+def _benchmark(suite: str) -> str:
+    """The paper's benchmark a suite's YAML names; the suite's own name where it names none or cannot
+    be built here."""
+    try:
+        return registry.get("suites", suite)().config.benchmark or suite
+    except HarnessError:
+        return suite
 
 
 def inference_table(bench: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -40,13 +40,12 @@ from harness.report.aggregate import (
     top_k_caption,
     values_phrase,
 )
+from harness.report.comparisons import COMPARISONS, TABLE_NAMES
 from harness.report.figures import learning_curves, method_styles, suite_methods
 from harness.report.latex import TableWriter, console_view, labelled, not_run_here
 from harness.report.load import current_code_rows, expert_csvs, load_runs
 from harness.report.markdown import to_markdown
 from harness.report.tables import method_key, method_of, row_label
-
-TABLE_NAMES = ("summary", "per_task", "expert", *tables.COMPARISONS, "inference_speed")
 
 # The captions' protocol: what a per-seed number is, how seeds combine (the tables with a std), and
 # what the row notes mean.
@@ -81,7 +80,7 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     writer = TableWriter(out, compare_paper)
     suites = list(dict.fromkeys(runs.suite)) if not runs.empty else []
     ours = aggregate(runs) if not runs.empty else pd.DataFrame()
-    long = pd.concat([ours, paper_rows(suites)], ignore_index=True)
+    long = pd.concat([ours, paper_rows(runs)], ignore_index=True)
     seeds = ", ".join(str(n) for n in sorted(set(ours.n_seeds))) if not ours.empty else "0"
     per_seed = PER_SEED.format(k=top_k_caption(runs), episodes=values_phrase(runs, "episodes"),
                                cap=values_phrase(runs, "episode_cap"))
@@ -131,8 +130,8 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
                          "(200 episodes each); `harness expert-success`.", paper_delta=False)
         else:
             print("expert: no expert_success_<suite>.csv (run `harness expert-success`); table skipped")
-    for name in [n for n in names if n in tables.COMPARISONS]:
-        spec = tables.COMPARISONS[name]
+    for name in [n for n in names if n in COMPARISONS]:
+        spec = COMPARISONS[name]
         cells, means = tables.comparison_table(spec, ours if not ours.empty else _empty_ours())
         writer.table(name, cells, means, f"{spec.caption}. Columns: the paper's tasks, then tasks we ran; "
                      "Average: for our rows over the tasks all our filled rows share, for the paper's as printed "
