@@ -116,6 +116,7 @@ def test_installed_reward_differs_only_in_the_approach_sign(task):
         registry.get("suites", "adroit")(dataclasses.replace(config, simulator_options={"dense_reward": "flipped"}))
 
 
+@pytest.mark.slow  # trains, resumes and collects with an RL expert
 def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, monkeypatch, capsys):
     from experts.sb3_rl import RLTrainingConfig, train_expert
     from harness import registry

@@ -60,6 +60,7 @@ def _numpy_kernel_features() -> list[str]:
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # a collection per suite in subprocesses with numpy's SIMD kernels switched
 @pytest.mark.parametrize("suite, task, openblas_core", [
     ("metaworld", "button-press-topdown", "Haswell"),
     # robosuite's own controller runs through OpenBLAS, whose kernels are the CPU's: only numpy's are switched.

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.sim
+# End to end: grids of training runs, on the local backend and a real local Ray, stopped by SIGTERM.
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 SMOKE_TWO_SEEDS = ["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp", "--seeds", "2", "--quiet"]
 

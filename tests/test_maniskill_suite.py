@@ -5,7 +5,8 @@ cannot run here listed with their reason."""
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.sim
+# ManiSkill's CPU physics and Vulkan rendering, motion planning and an end-to-end run: minutes.
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 pytest.importorskip("mani_skill")
 

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import pytest
 
+# pip-installs an outside package into a fresh environment, then trains its policy end to end.
+pytestmark = pytest.mark.slow
+
 PACKAGE = Path(__file__).parent / "ext_policy"
 
 

@@ -134,6 +134,7 @@ def _matrices_and_tasks(runs: pd.DataFrame):
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # the whole report, with bootstrap intervals, over every committed record
 def test_report_ci_on_the_committed_records_writes_intervals_and_marks_older_code(tmp_path, capsys):
     """The committed run records regenerate a report from a clean clone; --ci adds the intervals
     table; a record whose policy source files changed since its commit is marked, not averaged in."""

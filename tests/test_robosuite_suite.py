@@ -191,6 +191,7 @@ def test_robomimic_file_from_another_model_is_one_clear_error(suite, tmp_path, c
     assert "no such file" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_harness_run_on_robosuite_end_to_end(tmp_path, capsys):
     """Demos from the scripted expert, training and evaluation through the one runner, and its record."""
     from harness.cli import main

@@ -8,7 +8,8 @@ import pytest
 
 from harness.cli import main
 
-pytestmark = pytest.mark.sim
+# End to end: a module fixture runs `harness run` (three policies), then SIGTERM and worker CPU runs.
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
