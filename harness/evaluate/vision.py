@@ -22,7 +22,7 @@ forked RNG (training's random stream is given back as it was).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,8 +41,7 @@ NOISE_SEED = 7_919
 class HeldOutWindows:
     """The probe's windows as one batch of tensors (obs keys (N, T_o, ...), action (N, T_p, A))."""
 
-    batch: dict = field(default_factory=dict)
-    dataset_hash: str = ""
+    batch: dict
 
     @classmethod
     def from_dataset(cls, dataset: DemoDataset, horizons: WindowSpec, obs_keys: tuple[str, ...],
@@ -54,7 +53,7 @@ class HeldOutWindows:
         chosen = np.sort(rng.choice(len(sampler), size=min(config.windows, len(sampler)), replace=False))
         items = [sampler[int(i)] for i in chosen]
         batch = {key: torch.from_numpy(np.stack([item[key] for item in items])) for key in items[0]}
-        return cls(batch, dataset.content_hash)
+        return cls(batch)
 
     def __len__(self) -> int:
         return len(self.batch["action"])
