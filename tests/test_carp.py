@@ -47,6 +47,7 @@ def observation(config, batch: int = 3) -> dict[str, torch.Tensor]:
     return {"rgb": torch.randint(0, 255, (batch, 2, h, w, 3), dtype=torch.uint8), "proprio": torch.randn(batch, 2, 4)}
 
 
+@pytest.mark.slow  # fits the tokenizer
 def test_tokenizer_reconstructs_smooth_chunks_after_a_short_fit():
     torch.manual_seed(0)
     tokenizer = ActionTokenizer(4, 8, CARPConfig(scales=(1, 2, 4, 8), latent_dim=16, codebook_size=64,

@@ -155,6 +155,7 @@ def test_list_text(capsys):
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # renders with every headless GL backend, OSMesa's software one included
 def test_doctor_renders_here(capsys):
     assert main(["doctor"]) == 0
     out = capsys.readouterr().out

@@ -90,6 +90,7 @@ def test_random_initialisation_is_explicit_recorded_and_labelled(no_caches):
     assert config.hash() != resolve("smoke", "metaworld", "dp_dinov2").hash()
 
 
+@pytest.mark.slow  # optimiser steps through a ViT-S/14
 def test_learns_on_a_fixed_batch_at_a_non_patch_multiple_image_size(no_caches):
     policy, config = build("random")
     policy.fit_normalizer({"action": {"min": -np.ones(4), "max": np.ones(4)},

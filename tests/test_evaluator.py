@@ -51,7 +51,7 @@ def test_an_evaluation_leaves_the_training_stream_as_it_was():
         state = torch.random.get_rng_state()
         results = _run_episodes([env], policy, config, [1_000_000_000, 1_000_000_001], None, 0, SYNC, "cpu")
         assert torch.equal(torch.random.get_rng_state(), state)
-        assert [r["seed"] for r in results] == [1_000_000_000, 1_000_000_001]
+        assert [r.seed for r in results] == [1_000_000_000, 1_000_000_001]
     finally:
         env.close()
 
@@ -88,9 +88,9 @@ def test_lockstep_evaluation_is_reproducible_keeps_the_seed_order_and_the_traini
         first = _run_episodes(envs, policy, config, seeds, str(tmp_path / "videos"), 1, SYNC, "cpu")
         assert torch.equal(torch.random.get_rng_state(), state)
         again = _run_episodes(envs, policy, config, seeds, None, 0, SYNC, "cpu")
-        assert [r["seed"] for r in first] == seeds
-        assert [(r["success"], r["length"]) for r in first] == [(r["success"], r["length"]) for r in again]
-        assert all(r["length"] == 12 for r in first)  # an untrained policy runs to the cap
+        assert [r.seed for r in first] == seeds
+        assert [(r.success, r.length) for r in first] == [(r.success, r.length) for r in again]
+        assert all(r.length == 12 for r in first)  # an untrained policy runs to the cap
         assert [p.name for p in (tmp_path / "videos").iterdir()] == [f"seed_{seeds[0]}_fail.mp4"]
     finally:
         for env in envs:

@@ -115,7 +115,7 @@ def test_harness_run_trains_and_evaluates_on_pick_cube_end_to_end(tmp_path, caps
     assert main(["run", "--suite", "maniskill", "--tasks", "PickCube", "--budget", "smoke", "--policies", "dp",
                  "--out", str(out), "--data", str(tmp_path / "data"), "--quiet"]) == 0
     record = read_record(out / "maniskill" / "PickCube" / "dp" / "smoke" / "seed_0" / "run.json")
-    assert record.status == "complete" and record.suite_config["simulator_options"]["control_mode"] == "pd_joint_pos"
+    assert record.status == "complete" and record.suite_config.simulator_options["control_mode"] == "pd_joint_pos"
     assert record.dataset.expert_success_rate > 0 and len(record.evaluations) >= 2
     assert "PickCube" in capsys.readouterr().out
     # The tables say why the paper's ManiSkill columns stay partly empty here.

@@ -126,7 +126,7 @@ def test_run_names_cannot_escape_the_results_root():
 # --- 1. resume only under the same config --------------------------------------------------------
 def _record(config, identity, dataset_path) -> RunRecord:
     return RunRecord(identity=identity, group="easy", config=config, config_hash=config.hash(),
-                     dataset=DatasetRef(str(dataset_path), "0" * 64, 1, 1), suite_config={},
+                     dataset=DatasetRef(str(dataset_path), "0" * 64, 1, 1), suite_config=SuiteConfig.packaged("smoke"),
                      simulator_versions={}, code_sha="x", python="3", platform="p", packages={}, started="t")
 
 
@@ -398,7 +398,6 @@ def test_broken_run_records_and_weights_are_one_error_line(tmp_path, capsys):
     record = _record(config, identity, dataset.path)
     record.status = "complete"
     record.success_top_k, record.top_k = 0.5, 5
-    record.suite_config = dataclasses.asdict(SuiteConfig.packaged("smoke"))
     run_dir.write_record(record)
     run_dir.weights.parent.mkdir(parents=True)
     for content in (b"", b"\x80garbage", b"PK\x03\x04truncated"):

@@ -106,6 +106,7 @@ def test_point_clouds_come_from_the_same_depth_and_keep_the_cube(suite, lift):
     assert np.min(np.linalg.norm(cloud - cube, axis=1)) < 0.03
 
 
+@pytest.mark.slow  # whole expert episodes, rendered, on every task
 @pytest.mark.parametrize("task", ["lift", "stack", "pick-place-can", "door"])
 def test_scripted_expert_succeeds(suite, task):
     from harness.data.collect import expert_success
@@ -143,6 +144,7 @@ def _record_robomimic_file(suite, path, episodes=2):
     env.close()
 
 
+@pytest.mark.slow  # records demos, then replays them to RGB-D
 def test_robomimic_import_replays_states_to_our_rgb_d(suite, tmp_path):
     from harness.data.demo_store import DemoDataset
     from harness.data.robomimic_import import import_robomimic
@@ -202,5 +204,5 @@ def test_harness_run_on_robosuite_end_to_end(tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     record = read_record(tmp_path / "runs/robosuite/lift/dp/smoke/seed_0/run.json")
     assert record.status == "complete" and len(record.evaluations) == 11
-    assert record.suite_config["simulator_options"] == {"robot": "Panda", "controller": "OSC_POSE", "control_freq": 20}
+    assert record.suite_config.simulator_options == {"robot": "Panda", "controller": "OSC_POSE", "control_freq": 20}
     assert record.simulator_versions["robosuite"] == "1.5.2"

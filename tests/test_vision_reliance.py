@@ -67,6 +67,7 @@ def write_spot_store(path, episodes: int = 4, length: int = 6) -> DemoDataset:
     return DemoDataset(path)
 
 
+@pytest.mark.slow  # trains DP until it acts from its images
 def test_reliance_is_clearly_positive_for_a_policy_that_acts_from_its_images(tmp_path):
     """DP fitted to actions that only the images tell (a bright square placed by the action) must
     read them off the images: shuffling the images between windows raises its loss. Before the fit
