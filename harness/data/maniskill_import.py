@@ -22,6 +22,7 @@ from harness import provenance
 from harness.budgets import native_image_size
 from harness.data.collect import outcome_attrs, store_attrs
 from harness.data.demo_store import DemoWriter, check_output_dir
+from harness.data.hdf5_input import NUMBERS, array_at, group_at, open_hdf5, read_finite
 from harness.data.robomimic_import import ImportResult
 from harness.errors import HarnessError
 from harness.suites.base import Suite
@@ -34,12 +35,55 @@ def read_metadata(path: Path) -> dict:
         raise HarnessError(f"{path}: no {meta_path.name} beside it (ManiSkill writes the episodes' metadata there)")
     try:
         meta = json.loads(meta_path.read_text())
-    except ValueError as exc:
-        raise HarnessError(f"{meta_path}: not JSON ({exc})") from exc
-    if not (isinstance(meta, dict) and isinstance(meta.get("env_info"), dict) and "env_id" in meta["env_info"]
-            and isinstance(meta.get("episodes"), list)):
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, or not JSON
+        raise HarnessError(f"{meta_path}: not readable JSON ({exc})") from exc
+    if not (isinstance(meta, dict) and isinstance(meta.get("env_info"), dict)
+            and isinstance(meta["env_info"].get("env_id"), str) and isinstance(meta.get("episodes"), list)):
         raise HarnessError(f"{meta_path}: not a ManiSkill trajectory metadata file (no env_info.env_id or episodes)")
+    if not isinstance(meta["env_info"].get("env_kwargs", {}), dict):
+        raise HarnessError(f"{meta_path}: env_info.env_kwargs is not a mapping")
     return meta
+
+
+def _episode_ids_and_seeds(episodes: list, meta_path: Path) -> list[tuple[int, int]]:
+    """Each listed episode's (episode_id, reset seed), or one HarnessError naming the entry."""
+    def integer(value) -> bool:
+        return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**32
+
+    found = []
+    for i, episode in enumerate(episodes):
+        reset = episode.get("reset_kwargs", {}) if isinstance(episode, dict) else None
+        if not isinstance(reset, dict):
+            raise HarnessError(f"{meta_path}: episodes[{i}] is not a mapping with reset_kwargs a mapping")
+        seed = episode.get("episode_seed", reset.get("seed"))
+        if not integer(episode.get("episode_id")) or not integer(seed):
+            raise HarnessError(f"{meta_path}: episodes[{i}] needs an integer episode_id and episode_seed (or "
+                               f"reset_kwargs.seed) in [0, 2**32), got {episode.get('episode_id')!r} and {seed!r}")
+        found.append((episode["episode_id"], seed))
+    return found
+
+
+def _check_trajectories(file, episodes: list[tuple[int, int]], path: Path) -> None:
+    """Every trajectory to import, before any simulator work: a (T, A) array of finite actions and, under
+    env_states, arrays of finite numbers with a state before each action (each read once, a bounded size)."""
+    for episode_id, _ in episodes:
+        name = f"traj_{episode_id}"
+        where = f"{path}: {name}"
+        if name not in file:
+            raise HarnessError(f"{path}: its metadata lists {name}, which the file does not hold")
+        trajectory = group_at(file, name, str(path))
+        actions = array_at(trajectory, "actions", where)
+        if actions.ndim != 2:
+            raise HarnessError(f"{where}/actions is {actions.shape}, expected (T, action dimensions)")
+        read_finite(actions, f"{where}/actions", np.float32)
+        states = group_at(trajectory, "env_states", where)
+        if not len(states):
+            raise HarnessError(f"{where}/env_states holds no states")
+        for kind in states:
+            for state_name in group_at(states, kind, f"{where}/env_states"):
+                state = array_at(group_at(states, kind, f"{where}/env_states"), state_name,
+                                 f"{where}/env_states/{kind}", kinds="b" + NUMBERS, min_steps=len(actions))
+                read_finite(state, f"{where}/env_states/{kind}/{state_name}")
 
 
 def task_for(suite: Suite, env_id: str, task: str | None, path: Path) -> str:
@@ -68,8 +112,6 @@ def _state_at(group, index: int) -> dict:
 def import_maniskill(suite: Suite, path: Path, out: Path, *, task: str | None = None, overwrite: bool = False,
                      image_size: tuple[int, int] | None = None, camera: str | None = None,
                      max_demos: int | None = None, progress: bool = True) -> ImportResult:
-    import h5py
-
     path = Path(path)
     if not path.is_file():
         raise HarnessError(f"{path}: no such file")
@@ -81,9 +123,11 @@ def import_maniskill(suite: Suite, path: Path, out: Path, *, task: str | None = 
     if control != ours:
         raise HarnessError(f"{path}: recorded with control mode {control!r}; suite {suite.name} acts in {ours!r} "
                            "(convert it with ManiSkill's replay_trajectory -c, or set simulator_options.control_mode)")
-    episodes = meta["episodes"][:max_demos]
+    episodes = _episode_ids_and_seeds(meta["episodes"][:max_demos], path.with_suffix(".json"))
     if not episodes:
         raise HarnessError(f"{path}: its metadata lists no episodes")
+    with open_hdf5(path) as file:
+        _check_trajectories(file, episodes, path)
     check_output_dir(out, overwrite)  # fail before any simulator work
     started = time.perf_counter()
     image_size = tuple(image_size or native_image_size(suite.name))
@@ -94,29 +138,30 @@ def import_maniskill(suite: Suite, path: Path, out: Path, *, task: str | None = 
                         episode_seed_scheme="each episode's reset seed in the file's metadata")
     successes = 0
     try:
-        with h5py.File(path, "r") as file, DemoWriter(out, attrs, overwrite=overwrite) as writer:
-            for episode in tqdm(episodes, desc=f"import {task}", unit="demo", disable=not progress):
-                name = f"traj_{episode['episode_id']}"
-                if name not in file:
-                    raise HarnessError(f"{path}: its metadata lists {name}, which the file does not hold")
-                actions = np.asarray(file[name]["actions"], dtype=np.float32)
-                states = file[name]["env_states"]
-                if actions.ndim != 2 or actions.shape[1] != env.action_dim:
-                    raise HarnessError(f"{path}: {name} actions are {actions.shape}, expected (T, {env.action_dim})")
-                seed = int(episode.get("episode_seed", episode.get("reset_kwargs", {}).get("seed")))
-                env.reset(seed)
-                frames: dict[str, list[np.ndarray]] = {key: [] for key in env.observation_keys}
-                for index in range(len(actions)):
-                    obs = env.observe_state(_state_at(states, index))
-                    for key in frames:
-                        frames[key].append(obs[key])
-                # The outcome of the last action: step it from the last recorded state before it.
-                _, success, _ = env.step(actions[-1])
-                successes += int(success)
-                writer.add_episode({**{key: np.stack(values) for key, values in frames.items()}, "action": actions},
-                                   seed)
-            content_hash = writer.commit(outcome_attrs(env, successes, len(episodes)))
-            frames_total = writer.n_frames
+        with open_hdf5(path) as file:
+            for episode_id, _ in episodes:  # every trajectory's action width, before the store is begun
+                actions = file[f"traj_{episode_id}"]["actions"]
+                if actions.shape[1] != env.action_dim:
+                    raise HarnessError(f"{path}: traj_{episode_id} actions are {actions.shape}, expected "
+                                       f"(T, {env.action_dim})")
+            with DemoWriter(out, attrs, overwrite=overwrite) as writer:
+                for episode_id, seed in tqdm(episodes, desc=f"import {task}", unit="demo", disable=not progress):
+                    name = f"traj_{episode_id}"
+                    actions = read_finite(file[name]["actions"], f"{path}: {name}/actions", np.float32)
+                    states = file[name]["env_states"]
+                    env.reset(seed)
+                    frames: dict[str, list[np.ndarray]] = {key: [] for key in env.observation_keys}
+                    for index in range(len(actions)):
+                        obs = env.observe_state(_state_at(states, index))
+                        for key in frames:
+                            frames[key].append(obs[key])
+                    # The outcome of the last action: step it from the last recorded state before it.
+                    _, success, _ = env.step(actions[-1])
+                    successes += int(success)
+                    writer.add_episode({**{key: np.stack(values) for key, values in frames.items()}, "action": actions},
+                                       seed)
+                content_hash = writer.commit(outcome_attrs(env, successes, len(episodes)))
+                frames_total = writer.n_frames
     finally:
         env.close()
     return ImportResult(out, task, len(episodes), successes, frames_total, content_hash, time.perf_counter() - started)

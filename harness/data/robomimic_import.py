@@ -24,6 +24,7 @@ from harness import provenance
 from harness.budgets import native_image_size
 from harness.data.collect import outcome_attrs, store_attrs
 from harness.data.demo_store import DemoWriter, check_output_dir
+from harness.data.hdf5_input import array_at, open_hdf5, read_finite
 from harness.errors import HarnessError
 from harness.suites.base import Suite
 
@@ -39,18 +40,49 @@ class ImportResult:
     seconds: float
 
 
-def _demo_names(data) -> list[str]:
-    names = [name for name in data if name.startswith("demo_")]
-    return sorted(names, key=lambda name: int(name.split("_", 1)[1]))
+def _demo_names(data, path: Path) -> list[str]:
+    """The file's demo groups in index order; a `demo_*` entry that is not a group named demo_<N> is
+    refused by name."""
+    import h5py
+
+    names = []
+    for name in data:
+        if not name.startswith("demo_"):
+            continue
+        if not (name[5:].isascii() and name[5:].isdigit()):
+            raise HarnessError(f"{path}: data/{name} is not named demo_<N>")
+        if not isinstance(data[name], h5py.Group):
+            raise HarnessError(f"{path}: data/{name} is an array, not a demo group")
+        names.append(name)
+    return sorted(names, key=lambda name: int(name[5:]))
 
 
 def read_env_name(path: Path) -> str:
-    import h5py
-
-    with h5py.File(path, "r") as file:
-        if "data" not in file or "env_args" not in file["data"].attrs:
+    with open_hdf5(path) as file:
+        data = file.get("data")
+        if data is None or "env_args" not in data.attrs:
             raise HarnessError(f"{path}: not a robomimic dataset (no data group with env_args)")
-        return str(json.loads(file["data"].attrs["env_args"])["env_name"])
+        try:
+            env_args = json.loads(data.attrs["env_args"])
+        except (TypeError, ValueError) as exc:
+            raise HarnessError(f"{path}: data's env_args is not JSON ({exc})") from exc
+        if not isinstance(env_args, dict) or not isinstance(env_args.get("env_name"), str):
+            raise HarnessError(f"{path}: data's env_args names no env_name")
+        return env_args["env_name"]
+
+
+def _check_demos(file, names: list[str], path: Path) -> None:
+    """Every demo to import, before any simulator work: `states` and `actions` arrays of numbers, one
+    state per action, every value finite (each is read once here, a bounded size)."""
+    for name in names:
+        where = f"{path}: data/{name}"
+        demo = file["data"][name]
+        states, actions = array_at(demo, "states", where), array_at(demo, "actions", where)
+        if states.ndim != 2 or actions.ndim != 2 or len(states) != len(actions):
+            raise HarnessError(f"{where}: states {states.shape} and actions {actions.shape} must be (T, n) and "
+                               "(T, m), one state before each action")
+        read_finite(states, f"{where}/states")
+        read_finite(actions, f"{where}/actions", np.float32)
 
 
 def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = False,
@@ -58,10 +90,6 @@ def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = F
                      max_demos: int | None = None, progress: bool = True) -> ImportResult:
     from harness.suites.robosuite import TASKS
 
-    try:
-        import h5py
-    except ImportError as exc:
-        raise HarnessError("h5py is not installed; install it with: pip install -e '.[robosuite]'") from exc
     path = Path(path)
     if not path.is_file():
         raise HarnessError(f"{path}: no such file")
@@ -70,6 +98,11 @@ def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = F
     if task is None:
         raise HarnessError(f"{path}: robomimic env {env_name!r} is not a task of suite {suite.name}; "
                            f"known: {', '.join(spec.env_name for spec in TASKS.values())}")
+    with open_hdf5(path) as file:
+        names = _demo_names(file["data"], path)[:max_demos]
+        if not names:
+            raise HarnessError(f"{path}: no demo_N groups under data")
+        _check_demos(file, names, path)
     check_output_dir(out, overwrite)  # fail before any simulator work
     started = time.perf_counter()
     image_size = tuple(image_size or native_image_size(suite.name))
@@ -81,37 +114,38 @@ def import_robomimic(suite: Suite, path: Path, out: Path, *, overwrite: bool = F
                         episode_seed_scheme="the demo's index in the file (layouts come from its recorded states)")
     successes = 0
     try:
-        with h5py.File(path, "r") as file, DemoWriter(out, attrs, overwrite=overwrite) as writer:
-            names = _demo_names(file["data"])[:max_demos]
-            if not names:
-                raise HarnessError(f"{path}: no demo_N groups under data")
-            for name in tqdm(names, desc=f"import {task}", unit="demo", disable=not progress):
-                demo = file["data"][name]
-                states, actions = np.asarray(demo["states"]), np.asarray(demo["actions"], dtype=np.float32)
-                if states.ndim != 2 or states.shape[1] != state_size:
+        with open_hdf5(path) as file:
+            for name in names:  # every demo's widths against the model, before the store is begun
+                states, actions = file["data"][name]["states"], file["data"][name]["actions"]
+                if states.shape[1] != state_size:
                     raise HarnessError(
                         f"{path}: {name} states have {states.shape[1:]} values per step; our {task} model has "
                         f"1 + nq + nv = {state_size} (the file was recorded with another robosuite model)")
-                if actions.shape != (len(states), env.action_dim):
+                if actions.shape[1] != env.action_dim:
                     raise HarnessError(f"{path}: {name} actions are {actions.shape}, expected "
                                        f"({len(states)}, {env.action_dim})")
-                # A reset first, as robomimic's `reset_to` does: robosuite's per-episode set-up (its
-                # controller, its visualisation sites hidden) before the recorded states are set.
-                index = int(name.split("_", 1)[1])
-                env.reset(index)
-                frames: dict[str, list[np.ndarray]] = {key: [] for key in env.observation_keys}
-                for state in states:
-                    sim.set_state_from_flattened(state)
-                    obs = env.observe_current()
-                    for key in frames:
-                        frames[key].append(obs[key])
-                # The outcome of the last action: step it from the last recorded state.
-                _, success, _ = env.step(actions[-1])
-                successes += int(success)
-                writer.add_episode({**{key: np.stack(values) for key, values in frames.items()},
-                                    "action": actions}, index)
-            content_hash = writer.commit(outcome_attrs(env, successes, len(names)))
-            frames_total = writer.n_frames
+            with DemoWriter(out, attrs, overwrite=overwrite) as writer:
+                for name in tqdm(names, desc=f"import {task}", unit="demo", disable=not progress):
+                    demo = file["data"][name]
+                    states = read_finite(demo["states"], f"{path}: data/{name}/states")
+                    actions = read_finite(demo["actions"], f"{path}: data/{name}/actions", np.float32)
+                    # A reset first, as robomimic's `reset_to` does: robosuite's per-episode set-up (its
+                    # controller, its visualisation sites hidden) before the recorded states are set.
+                    index = int(name[5:])
+                    env.reset(index)
+                    frames: dict[str, list[np.ndarray]] = {key: [] for key in env.observation_keys}
+                    for state in states:
+                        sim.set_state_from_flattened(state)
+                        obs = env.observe_current()
+                        for key in frames:
+                            frames[key].append(obs[key])
+                    # The outcome of the last action: step it from the last recorded state.
+                    _, success, _ = env.step(actions[-1])
+                    successes += int(success)
+                    writer.add_episode({**{key: np.stack(values) for key, values in frames.items()},
+                                        "action": actions}, index)
+                content_hash = writer.commit(outcome_attrs(env, successes, len(names)))
+                frames_total = writer.n_frames
     finally:
         env.close()
     return ImportResult(out, task, len(names), successes, frames_total, content_hash,
