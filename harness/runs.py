@@ -212,7 +212,7 @@ class RunDir:
 def read_record(path: Path) -> RunRecord:
     try:
         values = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:  # OSError: a folder named run.json, say
         raise HarnessError(f"{path} is not a readable run record ({exc.__class__.__name__}); "
                            "move it away to re-run") from exc
     return RunRecord.from_json(values, str(path))

@@ -17,6 +17,7 @@ root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench in
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -165,6 +166,25 @@ def _task_episode_cap(record) -> int:
         return record.suite_config["max_episode_steps"]
 
 
+def impossible_numbers(record) -> str | None:
+    """Why a finished record's numbers cannot be true (a success rate that is not a finite number in
+    [0, 1], a top-k below 1, a time that is negative or not finite), or None."""
+    rates = {"success_top_k": record.success_top_k, "success_final": record.success_final,
+             "success_untrained": record.success_untrained,
+             **{f"evaluations[{i}].success_rate": e.success_rate for i, e in enumerate(record.evaluations)}}
+    for key, value in rates.items():
+        if value is not None and not (math.isfinite(value) and 0 <= value <= 1):
+            return f"{key} is {value!r}, not a success rate in [0, 1]"
+    if record.top_k is not None and record.top_k < 1:
+        return f"top_k is {record.top_k!r}, not at least 1"
+    timings = record.timings
+    seconds = ("seconds_this_session", "cpu_seconds_this_session", "work_seconds", "work_cpu_seconds")
+    for key, value in ({} if timings is None else {key: getattr(timings, key) for key in seconds}).items():
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            return f"timings.{key} is {value!r}, not a duration"
+    return None
+
+
 def load_runs(runs_root: Path) -> pd.DataFrame:
     """One row per finished run (each record left out, as unfinished or failed, is named). Runs of one
     policy code (the same source hash) share one note, and so one table row, whichever commits they
@@ -175,6 +195,10 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
         if not record.finished_ok:
             print(f"note: {path} is left out: status {record.status!r}"
                   + ("" if record.status != "complete" else ", no top-k success"))
+            continue
+        impossible = impossible_numbers(record)
+        if impossible:  # a hand-edited or corrupted record: skipped like an unreadable one, never averaged
+            print(f"warning: skipping {path / 'run.json'}: {impossible}")
             continue
         identity, origin = record.identity, code_origin(record)
         rows.append({"suite": identity.suite, "group": record.group, "task": identity.task,
