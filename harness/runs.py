@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -263,7 +264,7 @@ def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
     if record.status != "complete" or not run_dir.weights.exists():
         raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
     suite = registry.get("suites", record.config.suite)(_suite_config(record))
-    dataset = DemoDataset(record.dataset.path)
+    dataset = DemoDataset(dataset_location(run_dir, record.dataset))
     context = policy_context_for(record.config, suite, dataset)
     policy = build_policy(record.config, context)
     try:
@@ -273,6 +274,38 @@ def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
         raise HarnessError(f"{run_dir.weights} cannot be loaded ({exc.__class__.__name__}); "
                            "re-run training with `harness train` to rewrite it") from exc
     return FinishedRun(run_dir, record, suite, context, policy.to(device).eval(), dataset)
+
+
+def _results_root(run_dir: RunDir) -> Path | None:
+    """The results root of a run directory laid out by RunDir.of (<root>/<suite>/<task>/<policy>/<budget>/seed_<k>)."""
+    parents = run_dir.path.absolute().parents
+    return parents[4] if len(parents) > 4 else None
+
+
+def stored_dataset_path(run_dir: RunDir, dataset: Path) -> str:
+    """A dataset's path as a record stores it: relative to the results root, so the record finds it from
+    any folder a command is started in and names no folder of the machine it ran on."""
+    return os.path.relpath(Path(dataset).absolute(), _results_root(run_dir))
+
+
+def dataset_location(run_dir: RunDir, dataset: DatasetRef) -> Path:
+    """Where a run's dataset is, whichever folder a command is started in: relative to the results root
+    (stored_dataset_path); for an older record, relative to the folder `harness run` was started in,
+    which was this one or, normally, one holding the results (`--out runs`). A miss names every path
+    tried."""
+    stored = Path(dataset.path)
+    if stored.is_absolute():
+        candidates = [stored]
+    else:
+        here, root = run_dir.path.absolute(), _results_root(run_dir)
+        candidates = [root / stored] if root is not None else []
+        candidates += [Path.cwd() / stored, *(folder / stored for folder in here.parents)]
+    candidates = list(dict.fromkeys(Path(os.path.normpath(c)) for c in candidates))
+    for candidate in candidates:
+        if candidate.exists():
+            return candidate
+    raise HarnessError(f"{run_dir.record_path}: its dataset {dataset.path} is not found; tried "
+                       + ", ".join(map(str, candidates)))
 
 
 def _suite_config(record: RunRecord):

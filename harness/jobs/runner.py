@@ -22,7 +22,7 @@ from harness.devices import device_name
 from harness.errors import HarnessError
 from harness.evaluate.metrics import top_k_for_suite, top_k_phrase, top_k_success
 from harness.locks import Lock
-from harness.runs import DatasetRef, Evaluation, RunDir, RunIdentity, RunRecord, RunTimings
+from harness.runs import DatasetRef, Evaluation, RunDir, RunIdentity, RunRecord, RunTimings, stored_dataset_path
 from harness.suites.base import Suite
 
 # Datasets up to this size are decoded into RAM for training; larger ones are read lazily.
@@ -171,7 +171,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
     dataset, verified = ensure_demos(suite, task, config, data_root, progress, verify)
     record = RunRecord(
         identity=identity, group=suite.group_of(task), config=config, config_hash=config_hash,
-        dataset=DatasetRef(str(dataset.path), dataset.content_hash, dataset.n_episodes, dataset.n_frames,
+        dataset=DatasetRef(stored_dataset_path(run_dir, dataset.path), dataset.content_hash, dataset.n_episodes,
+                           dataset.n_frames,
                            dataset.attrs.get("expert_success_rate"), verified),
         suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
         **provenance.environment(), started=previous.started if previous else now(),
