@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -21,7 +22,7 @@ import yaml
 
 from harness.devices import PRECISIONS
 from harness.errors import HarnessError
-from harness.schema import check_keys, check_path_name, from_mapping
+from harness.schema import check_keys, check_path_name, from_mapping, load_yaml
 from harness.seeding import MAX_SEED
 
 BUDGET_NAMES = ("smoke", "quick", "cpu", "paper")
@@ -90,7 +91,13 @@ class TrainConfig:
     def __post_init__(self):
         _at_least(self, epochs=1, batch_size=1, eval_every_epochs=1, checkpoint_every_epochs=1, num_workers=0,
                   warmup_steps=0)
-        _positive(self, lr=self.lr)
+        _positive(self, lr=self.lr, ema_power=self.ema_power)
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ValueError(f"weight_decay must be a finite number of at least 0, got {self.weight_decay}")
+        if not 0 <= self.ema_max_decay <= 1:
+            raise ValueError(f"ema_max_decay must be in [0, 1], got {self.ema_max_decay}")
+        if not all(0 <= beta < 1 for beta in self.betas):  # Adam's moment decays
+            raise ValueError(f"betas must each be in [0, 1), got {list(self.betas)}")
         if self.grad_clip is not None:
             _positive(self, grad_clip=self.grad_clip)
         if self.precision not in PRECISIONS:
@@ -193,8 +200,8 @@ def _at_least(config, **minimums: int) -> None:
 
 def _positive(config, **values: float) -> None:
     for key, value in values.items():
-        if not value > 0:
-            raise ValueError(f"{key} must be positive, got {value}")
+        if not (math.isfinite(value) and value > 0):  # inf passes `> 0` and fails deep inside torch
+            raise ValueError(f"{key} must be a positive finite number, got {value}")
 
 
 def _mapping(value: Any, where: str) -> dict[str, Any]:
@@ -233,7 +240,7 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
     else:
         raise HarnessError(f"unknown budget {name_or_path!r}; known: {', '.join(BUDGET_NAMES)} or a .yaml path")
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml(text, source)
     except yaml.YAMLError as exc:
         raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
     if not isinstance(raw, dict) or "defaults" not in raw or "name" not in raw:
@@ -241,6 +248,8 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
     unknown = sorted(set(raw) - {"name", "description", "defaults", "suites", "resources"})
     if unknown:
         raise HarnessError(f"{source}: unknown top-level key(s) {', '.join(unknown)}")
+    if not isinstance(raw.get("description", ""), str):
+        raise HarnessError(f"{source}: description should be text, got {type(raw['description']).__name__}")
     # Sections normalised to mappings (an empty one reads {}), so resolving never meets a None.
     raw["defaults"] = _mapping(raw["defaults"], f"{source}: defaults")
     raw["suites"] = _mapping(raw.get("suites"), f"{source}: suites")
@@ -263,8 +272,8 @@ class JobResources:
     gpus: float = 0.0
 
     def __post_init__(self):
-        if self.cpus < 0 or self.gpus < 0:
-            raise ValueError(f"resources must be non-negative, got cpus={self.cpus}, gpus={self.gpus}")
+        if not all(math.isfinite(v) and v >= 0 for v in (self.cpus, self.gpus)):
+            raise ValueError(f"resources must be non-negative finite numbers, got cpus={self.cpus}, gpus={self.gpus}")
 
 
 @dataclass(frozen=True)
@@ -356,7 +365,7 @@ def parse_options(specs: list[str] | None) -> dict[str, dict[str, Any]]:
         if not sep or not dot or not policy or not key:
             raise HarnessError(f"--option {spec!r}: expected POLICY.KEY=VALUE, e.g. dp_dinov2.weights=random")
         try:
-            options.setdefault(policy, {})[key] = yaml.safe_load(text)
+            options.setdefault(policy, {})[key] = load_yaml(text, f"--option {name}")
         except yaml.YAMLError as exc:
             raise HarnessError(f"--option {spec!r}: the value is not valid YAML") from exc
     return options

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import math
 import signal
 import sys
 import threading
@@ -19,6 +20,7 @@ from harness.atomic import ensure_output_dir
 from harness.devices import DEVICE_CHOICES, PRECISIONS, check_device_spec, resolve_device
 from harness.errors import HarnessError
 from harness.jobs import BACKENDS as BACKEND_NAMES
+from harness.schema import load_yaml
 from harness.suites.base import DEFAULT_BUDGET, TABLE1_POLICIES
 from harness.train.loggers import LOGGERS
 
@@ -42,6 +44,21 @@ def _count(minimum: int, maximum: int):
         return value
 
     parse.__name__ = "integer"
+    return parse
+
+
+def _number(minimum: float):
+    """An argparse type: a finite number of at least `minimum` (float() reads "nan" and "inf")."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not (math.isfinite(value) and value >= minimum):
+            raise argparse.ArgumentTypeError(f"must be a finite number of at least {minimum:g}, got {text}")
+        return value
+
+    parse.__name__ = "number"
     return parse
 
 
@@ -163,7 +180,9 @@ def _hyperparameter(text: str) -> tuple[str, object]:
     if not sep or not key:
         raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
     try:
-        return key, yaml.safe_load(value)
+        return key, load_yaml(value, f"--hp {key}")
+    except HarnessError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     except yaml.YAMLError as exc:
         raise argparse.ArgumentTypeError(f"{key}: {value!r} is not a YAML value") from exc
 
@@ -414,8 +433,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from harness.evaluate.executors import Execution
     from harness.evaluate.rerun import evaluate_run
 
-    if args.temporal_ensemble is not None and args.temporal_ensemble < 0:
-        raise HarnessError(f"--temporal-ensemble must be >= 0, got {args.temporal_ensemble}")
     if args.asynchronous and args.batch is not None and args.batch > 1:
         raise HarnessError("--batch runs episodes in lockstep, which needs synchronous inference; drop --async")
     execution = Execution(asynchronous=args.asynchronous, temporal_ensemble=args.temporal_ensemble)
@@ -598,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--videos", action="store_true", help="write mp4s of the first episodes")
     p.add_argument("--async", dest="asynchronous", action="store_true",
                    help="asynchronous inference: a background thread keeps predicting while actions execute")
-    p.add_argument("--temporal-ensemble", type=float, nargs="?", const=0.01, default=None, metavar="M",
+    p.add_argument("--temporal-ensemble", type=_number(0), nargs="?", const=0.01, default=None, metavar="M",
                    help="average overlapping chunks' actions with ACT's weights exp(-M*j) (default M: 0.01)")
     p.set_defaults(func=cmd_eval)
 

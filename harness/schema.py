@@ -6,8 +6,11 @@ values came from, before anything is built."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from typing import Any, TypeVar
+
+import yaml
 
 from harness.errors import HarnessError
 
@@ -15,6 +18,42 @@ T = TypeVar("T")
 
 # Names that become path components of a run directory: no separators, no `..`, no hidden files.
 SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]{0,127}$")
+
+
+# Values a YAML document (a budget, a suite, an option) may expand to. Aliases are shared, not copied,
+# by the loader, so nine nested levels of nine aliases each load at once as 9**9 values, which the
+# first walk over them (a hash, a type check) would never finish.
+MAX_YAML_VALUES = 100_000
+
+
+def load_yaml(text: str, where: str) -> Any:
+    """yaml.safe_load, refused with one HarnessError naming `where` when aliases expand it past
+    MAX_YAML_VALUES values or make it contain itself (yaml.YAMLError is the caller's to word)."""
+    value = yaml.safe_load(text)
+    sizes: dict[int, int] = {}
+    open_: set[int] = set()
+
+    def size(node: Any) -> int:
+        if not isinstance(node, (dict, list)):
+            return 1
+        if id(node) in sizes:
+            return sizes[id(node)]
+        if id(node) in open_:
+            raise HarnessError(f"{where}: a YAML alias makes the document contain itself")
+        open_.add(id(node))
+        children = [*node.keys(), *node.values()] if isinstance(node, dict) else node
+        sizes[id(node)] = total = 1 + sum(size(child) for child in children)
+        open_.discard(id(node))
+        if total > MAX_YAML_VALUES:
+            raise HarnessError(f"{where}: the YAML expands to more than {MAX_YAML_VALUES:,} values (aliases "
+                               "of aliases); write it out, or use fewer aliases")
+        return total
+
+    try:
+        size(value)
+    except RecursionError:
+        raise HarnessError(f"{where}: the YAML is nested too deeply") from None
+    return value
 
 
 def check_path_name(value: str, what: str) -> str:
@@ -78,7 +117,10 @@ def _problem_one(value: Any, annotation: str) -> str | None:
         expected = _SCALARS[base]
         if isinstance(value, bool) and base != "bool":
             return f"should be {base}, got {value!r}"
-        return None if isinstance(value, expected) else f"should be {base}, got {type(value).__name__} {value!r}"
+        if not isinstance(value, expected):
+            return f"should be {base}, got {type(value).__name__} {value!r}"
+        # YAML's .nan and .inf and JSON's NaN are floats that pass every `<` and `>` range check.
+        return None if base != "float" or math.isfinite(value) else f"should be a finite number, got {value!r}"
     if base == "tuple" and inner:
         if not isinstance(value, (list, tuple)):
             return f"should be a list, got {type(value).__name__} {value!r}"

@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 
 from harness.errors import HarnessError
-from harness.schema import check_keys, from_mapping
+from harness.schema import check_keys, from_mapping, load_yaml
 
 OptionsT = TypeVar("OptionsT")
 
@@ -88,7 +88,7 @@ class SuiteConfig:
     @staticmethod
     def _read_yaml(text: str, source: str) -> dict[str, Any]:
         try:
-            raw = yaml.safe_load(text)
+            raw = load_yaml(text, source)
         except yaml.YAMLError as exc:
             raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
         if not isinstance(raw, dict):
