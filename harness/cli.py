@@ -697,6 +697,10 @@ def main(argv: list[str] | None = None) -> int:
     except HarnessError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk or a read-only folder met where no check above names it
+        print(f"error: {exc.filename}: {exc.strerror}" if exc.filename and exc.strerror else f"error: {exc}",
+              file=sys.stderr)
+        return 1
     except Terminated:
         _silence_abandoned_reads()
         print("error: terminated (SIGTERM)", file=sys.stderr)

@@ -150,8 +150,23 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
     try:
         return _run_locked(suite, task, config, identity, run_dir, Path(data_root), progress, logger, restart, verify,
                            torch_device)
+    except OSError as exc:  # a full disk or a read-only folder outside the training itself (the record, the demos)
+        raise HarnessError(f"run {run_dir.path}: cannot write {exc.filename or 'a file'} ({exc.strerror or exc})") \
+            from exc
     finally:
         lock.release()
+
+
+def _record_stop(mark, record: RunRecord, exc: BaseException) -> str:
+    """`mark(record, exc)` (RunDir.mark_failed or mark_interrupted); when the record itself cannot be
+    written (the disk that failed the run is full), the words that say so: the old record stays, still
+    `running`, and the next run of it resumes it as interrupted."""
+    try:
+        mark(record, exc)
+    except OSError as write_error:
+        return (f"; its record could not be updated ({write_error.strerror or write_error}): the next run of it "
+                "resumes it as interrupted")
+    return ""
 
 
 def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentity, run_dir: RunDir,
@@ -221,14 +236,16 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:
-        run_dir.mark_interrupted(record, exc)
+        unrecorded = _record_stop(run_dir.mark_interrupted, record, exc)
+        if unrecorded:
+            print(f"warning: {run_dir.path} stopped{unrecorded}")
         raise
     except Exception as exc:
-        run_dir.mark_failed(record, exc)
-        if isinstance(exc, HarnessError):
+        unrecorded = _record_stop(run_dir.mark_failed, record, exc)
+        if isinstance(exc, HarnessError) and not unrecorded:
             raise
-        raise HarnessError(f"run {run_dir.path} failed ({exc.__class__.__name__}: {exc}); "
-                           f"traceback in {run_dir.record_path}") from exc
+        where = unrecorded or f"; traceback in {run_dir.record_path}"
+        raise HarnessError(f"run {run_dir.path} failed ({exc.__class__.__name__}: {exc}){where}") from exc
     finally:
         if evaluator is not None:
             evaluator.close()
