@@ -22,6 +22,7 @@ from harness import seeding
 from harness.atomic import write_atomic
 from harness.budgets import RunConfig
 from harness.devices import egl_device_for_worker
+from harness.errors import HarnessError
 from harness.evaluate.executors import SYNC, ChunkActor, Execution, predict_chunks
 from harness.runs import RunDir
 from harness.suites.base import Suite
@@ -98,13 +99,34 @@ def episode_rng(seed: int, device: str):
         yield
 
 
-def _episode_result(episode, seconds: float, video_dir: str | None) -> dict[str, Any]:
+def write_video(path: Path, frames) -> None:
+    """An mp4 of `frames`, atomically (ffmpeg writes a temp file beside it): a full or read-only folder is
+    one HarnessError, and never leaves a partial video under the final name."""
     import imageio
+    import imageio_ffmpeg
 
+    def write(tmp: Path) -> None:
+        # ffmpeg's own messages are silenced and its exit status is not checked by imageio: a video cut
+        # short by a full disk is found by counting its frames back.
+        imageio.mimwrite(tmp, frames, fps=20, macro_block_size=1, ffmpeg_log_level="quiet")
+        try:
+            written, _ = imageio_ffmpeg.count_frames_and_secs(str(tmp))
+        except RuntimeError:
+            raise OSError("ffmpeg cannot read it back: it was cut short (a full disk?)") from None
+        if written != len(frames):
+            raise OSError(f"ffmpeg wrote {written} of its {len(frames)} frames")
+
+    try:
+        write_atomic(path, write)
+    except (OSError, RuntimeError) as exc:  # a broken pipe to ffmpeg, a file ffmpeg cannot read back
+        reason = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0]
+        raise HarnessError(f"video {path} cannot be written ({reason})") from exc
+
+
+def _episode_result(episode, seconds: float, video_dir: str | None) -> dict[str, Any]:
     if "rgb" in episode.frames:
-        Path(video_dir).mkdir(parents=True, exist_ok=True)
-        path = Path(video_dir) / f"seed_{episode.seed}_{'success' if episode.success else 'fail'}.mp4"
-        imageio.mimwrite(path, episode.frames["rgb"], fps=20, macro_block_size=1)
+        write_video(Path(video_dir) / f"seed_{episode.seed}_{'success' if episode.success else 'fail'}.mp4",
+                    episode.frames["rgb"])
     return {"seed": episode.seed, "success": episode.success, "length": episode.length,
             "steps_per_second": episode.length / seconds}
 
