@@ -8,6 +8,9 @@ uploads anything by surprise.
 from __future__ import annotations
 
 import os
+import tempfile
+import threading
+from pathlib import Path
 from typing import Any
 
 from harness.errors import HarnessError
@@ -23,6 +26,17 @@ class NoLogger:
         pass
 
 
+def _quiet_tensorboard_thread(args) -> None:
+    """threading.excepthook less TensorBoard's writer thread: the error that stops it (a full disk) is
+    raised again in the training thread at its next write, which makes it one `error:` line; the
+    thread's own traceback would print dozens of lines before it."""
+    if type(args.thread).__name__ != "_AsyncWriterThread":
+        _PREVIOUS_EXCEPTHOOK(args)
+
+
+_PREVIOUS_EXCEPTHOOK = threading.excepthook
+
+
 class TensorBoardLogger(NoLogger):
     def __init__(self, directory):
         try:
@@ -30,14 +44,30 @@ class TensorBoardLogger(NoLogger):
         except ImportError as exc:
             raise HarnessError("--logger tensorboard needs the tensorboard package: "
                                "pip install -e '.[tensorboard]'") from exc
+        self.directory = Path(directory)
+        # The event file is opened by TensorBoard's thread at its first write: a folder that takes no file
+        # is found here, before training starts.
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            tempfile.TemporaryFile(dir=self.directory).close()
+        except OSError as exc:
+            raise HarnessError(f"--logger tensorboard: {self.directory} takes no file ({exc.strerror or exc})") \
+                from exc
+        threading.excepthook = _quiet_tensorboard_thread
         self.writer = SummaryWriter(str(directory))
+
+    def _writing(self, write) -> None:
+        try:
+            write()
+        except Exception as exc:  # noqa: BLE001 - its thread's error (OSError, or TensorBoard's own) comes back here
+            raise HarnessError(f"--logger tensorboard: cannot write to {self.directory} ({exc})") from exc
 
     def log(self, metrics: dict[str, Any], step: int) -> None:
         for key, value in _numeric(metrics).items():
-            self.writer.add_scalar(key, value, step)
+            self._writing(lambda key=key, value=value: self.writer.add_scalar(key, value, step))
 
     def close(self) -> None:
-        self.writer.close()
+        self._writing(self.writer.close)
 
 
 class WandbLogger(NoLogger):
