@@ -312,3 +312,158 @@ def test_eval_of_a_run_started_elsewhere_finds_its_dataset(tmp_path, capsys, mon
     rc, err, _ = cli(capsys, "eval", "--run", run_dir.path.relative_to(tmp_path), "--episodes", "1")
     one_error(rc, err, f"{run_dir.weights.relative_to(tmp_path)} cannot be loaded")
     assert sorted(p.name for p in run_dir.path.iterdir()) == ["checkpoints", "run.json"]
+
+
+# --- 6. faults mid-run: a full disk, a folder that takes no file ----------------------------------
+# A full disk, for real: the file size limit (RLIMIT_FSIZE, with SIGXFSZ ignored) makes every write past
+# it fail with EFBIG, in this process and in the ffmpeg it starts, as a write to a full disk fails.
+FULL_DISK = """
+import resource, signal
+def full_disk(limit=1024):
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.RLIM_INFINITY))
+"""
+
+
+def _python(code: str, *args, cwd=None):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-c", FULL_DISK + code, *map(str, args)], capture_output=True, text=True,
+                          timeout=600, cwd=cwd or Path(__file__).resolve().parent.parent)
+
+
+def test_a_video_cut_short_by_a_full_disk_is_one_error_and_no_partial_file(tmp_path):
+    result = _python("""
+import sys
+from pathlib import Path
+import numpy as np
+from harness.errors import HarnessError
+from harness.evaluate.evaluator import write_video
+full_disk(20_000)
+try:
+    write_video(Path(sys.argv[1]) / "seed_0_fail.mp4", np.random.default_rng(0).integers(0, 255, (40, 64, 64, 3),
+                                                                                      dtype=np.uint8))
+except HarnessError as exc:
+    print(f"HarnessError: {exc}")
+""", tmp_path)
+    assert result.stdout.strip() == (f"HarnessError: video {tmp_path / 'seed_0_fail.mp4'} cannot be written (ffmpeg "
+                                     "cannot read it back: it was cut short (a full disk?))"), result
+    assert result.stderr == "" and list(tmp_path.iterdir()) == []  # ffmpeg silent, no partial .mp4, no temp
+
+
+def test_a_video_into_a_folder_that_cannot_be_one_is_one_error(tmp_path):
+    from harness.evaluate.evaluator import write_video
+
+    (tmp_path / "videos").write_text("a file")
+    with pytest.raises(HarnessError, match=r"video .*videos/v.mp4 cannot be written \(\[Errno 17\] File exists"):
+        write_video(tmp_path / "videos" / "v.mp4", np.zeros((3, 16, 16, 3), np.uint8))
+    assert (tmp_path / "videos").read_text() == "a file"
+
+
+def test_tensorboard_on_a_full_disk_is_one_error_without_its_threads_traceback(tmp_path):
+    pytest.importorskip("tensorboard")
+    result = _python("""
+import sys
+from harness.runs import RunDir
+from harness.train.loggers import open_logger
+logger = open_logger("tensorboard", RunDir(sys.argv[1]), "r", {})
+full_disk(100)
+try:
+    for step in range(2000):
+        logger.log({"loss": 1.0, "lr": 0.1}, step)
+    logger.close()
+except Exception as exc:
+    print(f"{type(exc).__name__}: {exc}")
+""", tmp_path)
+    assert result.stdout.strip() == (f"HarnessError: --logger tensorboard: cannot write to {tmp_path / 'tensorboard'} "
+                                     "([Errno 27] File too large)"), result
+    assert "Traceback" not in result.stderr, result.stderr
+
+
+@pytest.fixture
+def unwritable_folder(tmp_path):
+    """A folder no file can be created in: immutable for root (chattr +i), read-only for anyone else."""
+    import os
+    import subprocess
+
+    folder = tmp_path / "locked"
+    folder.mkdir()
+    as_root = os.geteuid() == 0
+    if as_root:
+        if subprocess.run(["chattr", "+i", str(folder)], capture_output=True).returncode != 0:
+            pytest.skip("root, and chattr +i is not available here to make a folder unwritable")
+    else:
+        folder.chmod(0o555)
+    try:
+        yield folder
+    finally:
+        subprocess.run(["chattr", "-i", str(folder)], capture_output=True) if as_root else folder.chmod(0o755)
+
+
+def test_tensorboard_into_a_folder_that_takes_no_file_is_one_error_up_front(unwritable_folder):
+    pytest.importorskip("tensorboard")
+    from harness.train.loggers import open_logger
+
+    with pytest.raises(HarnessError, match=f"--logger tensorboard: {unwritable_folder} takes no file"):
+        open_logger("tensorboard", type("RunDirOf", (), {"tensorboard": unwritable_folder})(), "r", {})
+    assert list(unwritable_folder.iterdir()) == []
+
+
+def test_a_video_into_a_folder_that_takes_no_file_is_one_error(unwritable_folder):
+    from harness.evaluate.evaluator import write_video
+
+    with pytest.raises(HarnessError, match=f"video {unwritable_folder / 'v.mp4'} cannot be written"):
+        write_video(unwritable_folder / "v.mp4", np.zeros((3, 16, 16, 3), np.uint8))
+    assert list(unwritable_folder.iterdir()) == []
+
+
+TINY = {"    epochs: 10 ": "    epochs: 1 ", "    eval_untrained: true": "    eval_untrained: false",
+        "    episodes: 2": "    episodes: 1", "    max_episode_steps: 30": "    max_episode_steps: 5",
+        "    videos: 1": "    videos: 0"}
+
+
+@pytest.mark.sim
+def test_a_disk_that_fills_during_training_is_one_error_and_the_next_run_resumes(tmp_path):
+    """The record stays as last written (`running`, whole), no temp is left, and the next run resumes it."""
+    pytest.importorskip("metaworld")
+    from helpers import write_random_store
+
+    from harness.jobs.runner import demo_path
+
+    text = BUDGET.read_text()
+    for old, new in TINY.items():
+        assert old in text
+        text = text.replace(old, new)
+    budget = tmp_path / "tiny.yaml"
+    budget.write_text(text)
+    config = resolve(str(budget), "smoke", "dp")
+    write_random_store(demo_path(tmp_path / "data", type("Named", (), {"name": "smoke"}), "button-press-topdown",
+                                 config), config.image_size)
+    argv = ["train", "--suite", "smoke", "--task", "button-press-topdown", "--policy", "dp", "--budget", budget,
+            "--out", tmp_path / "runs", "--data", tmp_path / "data", "--quiet", "--device", "cpu"]
+    result = _python("""
+import sys
+from harness.cli import main
+from harness.train import trainer
+fit = trainer.Trainer.fit
+def fit_on_a_full_disk(self):  # the disk fills as training starts: the record is written, nothing after it
+    full_disk()
+    return fit(self)
+trainer.Trainer.fit = fit_on_a_full_disk
+sys.exit(main(sys.argv[1:]))
+""", *argv)
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("smoke", "button-press-topdown", "dp", "smoke", 0))
+    err = [line for line in result.stderr.splitlines() if "Warning" not in line and line.strip()
+           and not line.startswith("  ")]  # torch's UserWarnings aside
+    assert result.returncode == 2 and len(err) == 1, result.stderr
+    assert err[0].startswith(f"error: run {run_dir.path} failed (") and "File too large" in err[0], err
+    assert err[0].endswith("; its record could not be updated (File too large): the next run of it resumes it as "
+                           "interrupted"), err
+    assert "Traceback" not in result.stderr
+    assert json.loads(run_dir.record_path.read_text())["status"] == "running"
+    assert [p.name for p in run_dir.path.rglob("*") if ".tmp" in p.name] == []
+    resumed = _python("import sys\nfrom harness.cli import main\nsys.exit(main(sys.argv[1:]))", *argv)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "it was interrupted (status 'running', no live process holds it)" in resumed.stdout
+    assert json.loads(run_dir.record_path.read_text())["status"] == "complete"
