@@ -2,11 +2,18 @@
 observation with its dense reward, then used by `harness collect` like any other expert.
 
 An expert lives in ``<root>/<suite>/<task>/``: ``expert.zip`` (the best evaluated agent),
-``expert_normalize.pkl`` (the observation statistics it acts through, when trained with ``normalize``),
+``expert_normalize.npz`` (the observation statistics it acts through, when trained with ``normalize``),
 ``expert.json`` (algorithm, hyper-parameters, steps, seeds, simulator options, the measured success
-curve, provenance; rewritten with each new best agent, ``finished`` once training ends),
-``learning_curve.png``, and ``checkpoint.zip`` + ``checkpoint_normalize.pkl`` + ``checkpoint.json`` (and
-SAC/TQC's replay buffer) to resume from, or to train on past the first step target. The root is
+curve, provenance, the sha256 of each of the expert's files; rewritten with each new best agent,
+``finished`` once training ends), ``learning_curve.png``, and ``checkpoint.zip`` +
+``checkpoint_normalize.npz`` + ``checkpoint.json`` (and SAC/TQC's replay buffer) to resume from, or to
+train on past the first step target.
+
+Experts are shipped and downloaded: statistics are plain arrays (numpy without pickle), and every file
+an agent is loaded from (stable-baselines3's zip deserialises objects with cloudpickle, its replay
+buffer is a pickle) is checked against the sha256 its JSON record holds before it is opened, so a
+record one can read pins the binary beside it. A truncated or replaced file is one error, never a
+traceback or code run on load. The root is
 ``$HARNESS_EXPERTS`` or the repository's ``experts/trained``. A folder is trained by one process at a
 time (a lock); a finished expert is replaced only with ``--restart``.
 
@@ -23,7 +30,10 @@ Measurements come at the start of a rollout, after the previous one's update, so
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import io
 import json
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -144,6 +154,8 @@ def _as_type_of(key: str, value: Any, default: Any) -> Any:
             parsed = float(value) if isinstance(value, (int, float, str)) and not isinstance(value, bool) else None
         except ValueError:
             parsed = None
+        if parsed is not None and not math.isfinite(parsed):  # inf passes every range check, then fails in torch
+            raise HarnessError(f"hyper-parameter {key}: must be a finite number, got {value!r}")
         if parsed is None or (kind is int and not parsed.is_integer()):
             raise HarnessError(f"hyper-parameter {key}: expected {'an integer' if kind is int else 'a number'}, "
                                f"got {value!r}")
@@ -202,7 +214,7 @@ def _state_env(suite, task: str, seed: int, env_index: int, first_episode: int):
 
 def _vector_env(suite, task: str, config: RLTrainingConfig, first_episodes: list[int], normalizer: Path | None):
     """The training envs, env i drawing its layouts from episode `first_episodes[i]` of its block; with
-    `normalize`, wrapped in VecNormalize (its statistics loaded from `normalizer` when resuming)."""
+    `normalize`, wrapped in VecNormalize (its statistics read from `normalizer`, an .npz, when resuming)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
     # VecMonitor inside VecNormalize: the episode returns it reports are the task's own rewards.
@@ -211,9 +223,64 @@ def _vector_env(suite, task: str, config: RLTrainingConfig, first_episodes: list
     params = config.resolved_hyperparameters()
     if not params["normalize"]:
         return env
+    normalized = VecNormalize(env, gamma=params["gamma"])
     if normalizer is not None:
-        return VecNormalize.load(str(normalizer), env)
-    return VecNormalize(env, gamma=params["gamma"])
+        statistics = read_statistics(normalizer)
+        for name in ("obs_rms", "ret_rms"):
+            rms = getattr(normalized, name)
+            rms.mean, rms.var, rms.count = (statistics[f"{name}_{key}"] for key in ("mean", "var", "count"))
+    return normalized
+
+
+# VecNormalize's state as plain arrays: what acting needs (obs_rms, epsilon, clip_obs) and what training
+# goes on from (ret_rms); VecNormalize.save would pickle the object.
+STATISTICS = ("obs_rms_mean", "obs_rms_var", "obs_rms_count", "ret_rms_mean", "ret_rms_var", "ret_rms_count",
+              "epsilon", "clip_obs")
+
+
+def statistics_bytes(env) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, obs_rms_mean=env.obs_rms.mean, obs_rms_var=env.obs_rms.var, obs_rms_count=env.obs_rms.count,
+             ret_rms_mean=env.ret_rms.mean, ret_rms_var=env.ret_rms.var, ret_rms_count=env.ret_rms.count,
+             epsilon=env.epsilon, clip_obs=env.clip_obs)
+    return buffer.getvalue()
+
+
+def read_statistics(path: Path) -> dict[str, np.ndarray]:
+    """The statistics of an .npz (never unpickled), each finite, or one HarnessError."""
+    try:
+        with np.load(path, allow_pickle=False) as file:
+            statistics = {key: np.asarray(file[key], dtype=np.float64) for key in STATISTICS}
+    except (OSError, ValueError, KeyError) as exc:  # not an npz, a pickled array, a missing entry
+        raise HarnessError(f"{path} is not the observation statistics of an expert ({exc})") from exc
+    if not all(np.isfinite(value).all() for value in statistics.values()):
+        raise HarnessError(f"{path}: its observation statistics are not finite")
+    return statistics
+
+
+def normalized_by(statistics: dict[str, np.ndarray]):
+    """VecNormalize's normalize_obs with frozen statistics."""
+    mean, scale = statistics["obs_rms_mean"], np.sqrt(statistics["obs_rms_var"] + statistics["epsilon"])
+    clip = float(statistics["clip_obs"])
+    return lambda state: np.clip((state.astype(np.float32) - mean) / scale, -clip, clip).astype(np.float32)
+
+
+def file_hashes(files: dict[str, bytes]) -> dict[str, str]:
+    return {name: hashlib.sha256(data).hexdigest() for name, data in files.items()}
+
+
+def check_hashes(folder: Path, hashes: Any, names: list[str], record: Path, fix: str) -> None:
+    """Before any of `names` is opened: each one's sha256 is the one `record` holds for it."""
+    if not isinstance(hashes, dict):
+        raise HarnessError(f"{record} records no sha256 of its files (written before they were recorded, or "
+                           f"edited); {fix}")
+    for name in names:
+        path = folder / name
+        if not isinstance(hashes.get(name), str):
+            raise HarnessError(f"{record} records no sha256 of {name}; {fix}")
+        if not path.is_file() or provenance.file_sha256(path) != hashes[name]:
+            raise HarnessError(f"{path} is not the file {record.name} records (truncated, replaced or missing: "
+                               f"its sha256 differs); {fix}")
 
 
 def _observation_transform(env):
@@ -259,11 +326,11 @@ class ExpertFolder:
     path: Path
 
     agent = property(lambda self: self.path / "expert.zip")
-    statistics = property(lambda self: self.path / "expert_normalize.pkl")
+    statistics = property(lambda self: self.path / "expert_normalize.npz")
     record = property(lambda self: self.path / "expert.json")
     curve = property(lambda self: self.path / "learning_curve.png")
     checkpoint = property(lambda self: self.path / "checkpoint.zip")
-    checkpoint_statistics = property(lambda self: self.path / "checkpoint_normalize.pkl")
+    checkpoint_statistics = property(lambda self: self.path / "checkpoint_normalize.npz")
     state = property(lambda self: self.path / "checkpoint.json")
     replay_buffer = property(lambda self: self.path / "replay_buffer.pkl")
     lock = property(lambda self: self.path / ".lock")
@@ -304,10 +371,15 @@ def _check_folder(folder: ExpertFolder, config: RLTrainingConfig, identity: dict
     if missing:
         raise HarnessError(f"{folder.path}: the checkpoint lacks {', '.join(missing)}; pass --restart to train "
                            "it afresh")
+    check_hashes(folder.path, previous.get("files"), [path.name for path in needed], folder.state,
+                 "pass --restart to train it afresh")
     done = previous["state"]["steps_done"]
-    if config.steps < done:
-        raise HarnessError(f"{folder.path} has trained {done} steps already: --steps must be at least that "
-                           "(the step target may only grow)")
+    # Training stops at the first rollout past its target, so `done` may exceed it: the target recorded
+    # (the reproduce command's --steps) goes on, and finds nothing left to train.
+    target = previous["state"].get("steps_target", done)
+    if config.steps < target:
+        raise HarnessError(f"{folder.path} has trained {done} steps already (to a target of {target}): --steps "
+                           f"must be at least {target} (the step target may only grow)")
     return previous["state"]
 
 
@@ -345,6 +417,7 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
             stale.unlink(missing_ok=True)
         state = {"steps_done": 0, "curve": [], "seconds": 0.0, "best_success": -1.0,
                  "episodes_started": [0] * config.n_envs}
+    state["steps_target"] = config.steps
     resuming = state["steps_done"] > 0
     # One torch thread per learner: with two, PPO ran 7x slower on this 2-core machine (simulators.md).
     torch.set_num_threads(1)
@@ -352,10 +425,15 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
                       folder.checkpoint_statistics if resuming and config.resolved_hyperparameters()["normalize"]
                       else None)
     transform = _observation_transform(env)
-    if resuming:
-        model = algo_class.load(folder.checkpoint, env=env, device="cpu")
-        if config.algo not in ON_POLICY:
-            model.load_replay_buffer(folder.replay_buffer)
+    if resuming:  # its files' hashes were checked against checkpoint.json by _check_folder
+        try:
+            model = algo_class.load(folder.checkpoint, env=env, device="cpu")
+            if config.algo not in ON_POLICY:
+                model.load_replay_buffer(folder.replay_buffer)
+        except Exception as exc:  # a file its own sha256 matches yet stable-baselines3 refuses
+            env.close()
+            raise HarnessError(f"{folder.checkpoint} cannot be loaded ({exc.__class__.__name__}: {exc}); pass "
+                               "--restart to train it afresh") from exc
         if progress:
             print(f"resumed {folder.path} at step {state['steps_done']}")
     else:
@@ -376,13 +454,15 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
             "simulator_versions": suite.versions(), "simulator_options": suite.config.simulator_options,
             "provenance": provenance.environment(), "rl_packages": provenance.package_versions(RL_PACKAGES),
             "reproduce": config.command_line(),
+            "files": state["expert_files"],  # sha256 of expert.zip (and its statistics), checked before loading
         }
 
-    def agent_files(agent, agent_path: Path, statistics_path: Path) -> dict[Path, Any]:
+    def agent_files(agent, agent_path: Path, statistics_path: Path, hashes: dict[str, str]) -> dict[Path, Any]:
+        """Writers of an agent and its statistics, each adding its file's sha256 to `hashes`."""
         files = {agent_path: lambda tmp: agent.save(tmp)}
         if hasattr(env, "obs_rms"):
-            files[statistics_path] = lambda tmp: env.save(str(tmp))
-        return files
+            files[statistics_path] = lambda tmp: tmp.write_bytes(statistics_bytes(env))
+        return {path: _hashing(write, path.name, hashes) for path, write in files.items()}
 
     def measure_and_keep(agent) -> None:
         """Success of the agent as trained so far; a new best becomes the expert (agent, statistics and
@@ -395,14 +475,19 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
         bar.set_postfix(success=f"{100 * success:.0f}%")
         if success > state["best_success"]:
             state["best_success"] = success
-            write_atomic_together({**agent_files(agent, folder.agent, folder.statistics),
-                                   folder.record: json_writer(record_of(finished=False))})
-        files = agent_files(model, folder.checkpoint, folder.checkpoint_statistics)
+            # The record is written last, once the files before it have their hashes.
+            state["expert_files"] = {}
+            write_atomic_together({**agent_files(agent, folder.agent, folder.statistics, state["expert_files"]),
+                                   folder.record: lambda tmp: json_writer(record_of(finished=False))(tmp)})
+        checkpoint_files: dict[str, str] = {}
+        files = agent_files(model, folder.checkpoint, folder.checkpoint_statistics, checkpoint_files)
         if config.algo not in ON_POLICY:
-            files[folder.replay_buffer] = lambda tmp: model.save_replay_buffer(tmp)
+            files[folder.replay_buffer] = _hashing(lambda tmp: model.save_replay_buffer(tmp), folder.replay_buffer.name,
+                                                   checkpoint_files)
         state["seconds"] += time.perf_counter() - segment_started[0]
         segment_started[0] = time.perf_counter()
-        files[folder.state] = json_writer({"config": identity, "state": state})
+        checkpoint = {"config": identity, "state": state, "files": checkpoint_files}
+        files[folder.state] = lambda tmp: json_writer(checkpoint)(tmp)
         write_atomic_together(files)
 
     bar = tqdm(total=config.steps, initial=state["steps_done"], desc=f"{config.algo} {config.task}",
@@ -434,6 +519,14 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
     record = record_of(finished=True)
     write_atomic_together({folder.record: json_writer(record), folder.curve: lambda tmp: _plot_curve(record, tmp)})
     return record
+
+
+def _hashing(write, name: str, hashes: dict[str, str]):
+    """`write` (an atomic writer of file `name`), then the sha256 of what it wrote into `hashes`."""
+    def hashed(tmp: Path) -> None:
+        write(tmp)
+        hashes[name] = provenance.file_sha256(tmp)
+    return hashed
 
 
 def _plot_curve(record: dict[str, Any], path: Path) -> None:
@@ -477,16 +570,24 @@ class RLExpert:
                 record = json.loads((directory / "expert.json").read_text())
             except (OSError, ValueError) as exc:
                 return f"the RL expert's record {directory / 'expert.json'} is unreadable ({exc})"
-            needed = ["expert.zip"] + (["expert_normalize.pkl"] if record.get("hyperparameters", {}).get("normalize")
-                                       else [])
+            needed = cls.files(record)
             missing = [name for name in needed if not (directory / name).exists()]
             if missing:
+                pickled = (" (its expert_normalize.pkl, a pickle of an older harness, can run code when loaded "
+                           "and is not read: retrain it with --restart)"
+                           if (directory / "expert_normalize.pkl").exists() else "")
                 return (f"the RL expert in {directory} lacks {', '.join(missing)} "
-                        "(an expert is every file beside expert.json)")
+                        f"(an expert is every file beside expert.json){pickled}")
             return None
         return (f"no trained RL expert for {cls.suite_name}/{task} in {directory.parent.parent}; train one with "
                 f"`harness expert train --suite {cls.suite_name} --task {task} --algo ppo --steps N` "
                 "(or set HARNESS_EXPERTS)")
+
+    @staticmethod
+    def files(record: dict[str, Any]) -> list[str]:
+        """The files an expert is loaded from, beside its record."""
+        normalize = isinstance(record, dict) and (record.get("hyperparameters") or {}).get("normalize")
+        return ["expert.zip"] + (["expert_normalize.npz"] if normalize else [])
 
     def __init__(self, task: str):
         reason = self.unavailable(task)
@@ -494,15 +595,15 @@ class RLExpert:
             raise HarnessError(reason)
         directory = experts_root() / self.suite_name / task
         self.record = json.loads((directory / "expert.json").read_text())
-        self._model = _algorithm_class(self.record["algorithm"]).load(directory / "expert.zip", device="cpu")
+        check_hashes(directory, self.record.get("files"), self.files(self.record), directory / "expert.json",
+                     f"retrain it: {self.record.get('reproduce', 'harness expert train')} --restart")
         self._transform = _observation_transform(None)
-        if self.record["hyperparameters"].get("normalize"):
-            import pickle
-
-            with open(directory / "expert_normalize.pkl", "rb") as file:
-                normalizer = pickle.load(file)  # VecNormalize without its envs: only its statistics are used
-            normalizer.training = False
-            self._transform = _observation_transform(normalizer)
+        if "expert_normalize.npz" in self.files(self.record):
+            self._transform = normalized_by(read_statistics(directory / "expert_normalize.npz"))
+        try:
+            self._model = _algorithm_class(self.record["algorithm"]).load(directory / "expert.zip", device="cpu")
+        except Exception as exc:  # a file its recorded sha256 matches yet stable-baselines3 refuses
+            raise HarnessError(f"{directory / 'expert.zip'} cannot be loaded ({exc.__class__.__name__})") from exc
 
     def reset(self, seed: int | None = None) -> None:  # seed: unused, the expert reacts to observations
         """The agent's policy is a function of the current state."""

@@ -3,7 +3,6 @@ stable-baselines3 (tiny budgets: the code path, not an expert's quality)."""
 
 import dataclasses
 import json
-import pickle
 
 import numpy as np
 import pytest
@@ -117,7 +116,7 @@ def test_installed_reward_differs_only_in_the_approach_sign(task):
 
 
 def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, monkeypatch, capsys):
-    from experts.sb3_rl import RLTrainingConfig, train_expert
+    from experts.sb3_rl import RLTrainingConfig, normalized_by, read_statistics, train_expert
     from harness import registry
     from harness.cli import main
     from harness.data.collect import expert_success, make_expert
@@ -143,8 +142,7 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     assert [point["steps"] for point in longer["success_curve"]] == [512, 1024, 1536]
     # PPO learns on normalised observations; the statistics resume with the agent (they count every
     # training step of both segments, plus a reset at the start of each).
-    with open(folder / "checkpoint_normalize.pkl", "rb") as file:
-        assert 1536 <= pickle.load(file).obs_rms.count < 1536 + 5
+    assert 1536 <= read_statistics(folder / "checkpoint_normalize.npz")["obs_rms_count"] < 1536 + 5
     other = RLTrainingConfig(**{**config.__dict__, "steps": 2048, "seed": 1})
     with pytest.raises(Exception, match="under another config \\(seed\\)"):
         train_expert(suite, other, tmp_path, progress=False)
@@ -165,10 +163,8 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     # ... and acts on the state as the agent saw states when it was measured: normalised.
     from stable_baselines3 import PPO
 
-    with open(folder / "expert_normalize.pkl", "rb") as file:
-        normalizer = pickle.load(file)
     agent = PPO.load(folder / "expert.zip", device="cpu")
-    seen = normalizer.normalize_obs(state["state"].astype(np.float32))
+    seen = normalized_by(read_statistics(folder / "expert_normalize.npz"))(state["state"])
     np.testing.assert_allclose(expert.act(state), agent.predict(seen, deterministic=True)[0], atol=1e-6)
     assert not np.allclose(agent.predict(seen, deterministic=True)[0],
                            agent.predict(state["state"].astype(np.float32), deterministic=True)[0])
@@ -177,8 +173,8 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     assert json.loads((folder / "expert.json").read_text())["steps"] == 1536
     assert registry.get("experts", "adroit-rl").suites == ("adroit",)
     # An expert missing the statistics it acts through is refused by name, not a traceback.
-    (folder / "expert_normalize.pkl").unlink()
-    assert "lacks expert_normalize.pkl" in registry.get("experts", "adroit-rl").unavailable("door")
+    (folder / "expert_normalize.npz").unlink()
+    assert "lacks expert_normalize.npz" in registry.get("experts", "adroit-rl").unavailable("door")
     # An expert that was never trained is one clear line.
     monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path / "none"))
     assert main(["collect", "--suite", "adroit", "--task", "hammer", "--episodes", "1", "--expert", "adroit-rl",
