@@ -467,3 +467,70 @@ sys.exit(main(sys.argv[1:]))
     assert resumed.returncode == 0, resumed.stderr
     assert "it was interrupted (status 'running', no live process holds it)" in resumed.stdout
     assert json.loads(run_dir.record_path.read_text())["status"] == "complete"
+
+
+# --- 4. RL expert files: hashed, no pickle, finite hyper-parameters --------------------------------
+@pytest.mark.parametrize("value", [".inf", "inf", ".nan", "-.inf"])
+def test_a_non_finite_learning_rate_is_one_error(tmp_path, capsys, value):
+    pytest.importorskip("stable_baselines3")
+    rc, err, _ = cli(capsys, "expert", "train", "--suite", "adroit", "--task", "door", "--steps", "10",
+                     "--hp", f"learning_rate={value}", "--out", tmp_path / "experts")
+    one_error(rc, err, "hyper-parameter learning_rate: must be a finite number")
+    assert list(tmp_path.iterdir()) == []
+
+
+PICKLE_THAT_RUNS_CODE = b"cos\nsystem\n(S'touch {marker}'\ntR."
+
+
+@pytest.mark.sim
+def test_rl_expert_files_are_checked_against_their_record_before_loading(tmp_path, capsys, monkeypatch):
+    """A PPO expert whose step target is not a multiple of its rollout: its own reproduce command goes on
+    in its folder; a truncated or garbage checkpoint or statistics file, a replaced agent and an old
+    pickled statistics file are each one error, and nothing is unpickled."""
+    pytest.importorskip("gymnasium_robotics")
+    pytest.importorskip("stable_baselines3")
+    import shlex
+
+    from harness import registry
+
+    root = tmp_path / "experts"
+    rc, err, _ = cli(capsys, "expert", "train", "--suite", "adroit", "--task", "door", "--steps", "600",
+                     "--eval-every", "512", "--eval-episodes", "1", "--hp", "n_steps=512", "--hp", "batch_size=128",
+                     "--hp", "n_epochs=1", "--out", root, "--quiet")
+    assert rc == 0, err
+    folder = root / "adroit" / "door"
+    record = json.loads((folder / "expert.json").read_text())
+    assert record["steps"] == 1024 and sorted(record["files"]) == ["expert.zip", "expert_normalize.npz"]
+    assert not list(folder.glob("*normalize.pkl"))
+    rc, err, out = cli(capsys, *shlex.split(record["reproduce"])[1:], "--out", root, "--quiet")
+    assert rc == 0 and "after 1024 steps" in out, err  # nothing left to train: the expert is as it was
+    monkeypatch.setenv("HARNESS_EXPERTS", str(root))
+    expert = registry.get("experts", "adroit-rl")
+    assert expert.unavailable("door") is None
+    expert("door")  # loads
+
+    def broken(name, content, message):
+        original = (folder / name).read_bytes()
+        (folder / name).write_bytes(content(original))
+        try:
+            rc, err, _ = cli(capsys, "expert", "train", "--suite", "adroit", "--task", "door", "--steps", "2048",
+                             "--eval-every", "512", "--eval-episodes", "1", "--hp", "n_steps=512", "--hp",
+                             "batch_size=128", "--hp", "n_epochs=1", "--out", root, "--quiet")
+            one_error(rc, err, message)
+        finally:
+            (folder / name).write_bytes(original)
+
+    for name in ("checkpoint.zip", "checkpoint_normalize.npz"):
+        broken(name, lambda data: data[: len(data) // 2], f"{folder / name} is not the file checkpoint.json records")
+        broken(name, lambda data: b"garbage", f"{folder / name} is not the file checkpoint.json records")
+    (folder / "expert.zip").write_bytes((folder / "checkpoint.zip").read_bytes()[:100])
+    with pytest.raises(HarnessError, match="expert.zip is not the file expert.json records .*its sha256 differs"):
+        expert("door")
+    # An expert of an older harness: its statistics a pickle that would run code; it is never opened.
+    marker = tmp_path / "ran"
+    (folder / "expert_normalize.npz").unlink()
+    (folder / "expert_normalize.pkl").write_bytes(PICKLE_THAT_RUNS_CODE.replace(b"{marker}", str(marker).encode()))
+    assert "a pickle of an older harness, can run code when loaded" in expert.unavailable("door")
+    with pytest.raises(HarnessError, match="lacks expert_normalize.npz"):
+        expert("door")
+    assert not marker.exists()
