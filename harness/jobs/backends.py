@@ -14,7 +14,10 @@ from __future__ import annotations
 
 import abc
 import os
+import signal
+import socket
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,9 +27,14 @@ from harness.budgets import BudgetResources
 from harness.errors import HarnessError
 from harness.jobs import BACKENDS
 from harness.jobs.grid import CollectJob, Grid, TrainJob
+from harness.locks import Lock
+from harness.runs import RunDir
 
 # Retries of a job whose worker died (killed, out of memory, a lost node); its run resumes from its checkpoint.
 MAX_RETRIES = 3
+# How long joining a cluster may take to answer (a TCP connection to its address) before one error says so:
+# Ray's own connection retries run for minutes, and ignore Ctrl-C while they do.
+CONNECT_SECONDS = 10
 # Environment the job processes need as the driver has it (headless GL, OpenMP's waiting, imports).
 FORWARDED_ENV = ("MUJOCO_GL", "MUJOCO_EGL_DEVICE_ID", "OMP_WAIT_POLICY", "PYTHONPATH", "H3DP_DINOV2_WEIGHTS",
                  "HF_HOME", "TORCH_HOME", "WANDB_MODE")
@@ -130,29 +138,78 @@ class RayBackend(GridBackend):
     def __init__(self, address: str | None = None, num_cpus: int | None = None):
         self.address = address or os.environ.get("RAY_ADDRESS")
         self.num_cpus = num_cpus
+        self.stop_signals: list[BaseException] = []  # what the harness's SIGTERM handler raised under Ray
+
+    def _check_reachable(self) -> None:
+        """One error within CONNECT_SECONDS when nothing answers at --address (host:port, ray://host:port)."""
+        if self.address in ("auto", "local"):
+            return
+        host, _, port = self.address.removeprefix("ray://").rpartition(":")
+        if not host or not port.isdigit():
+            raise HarnessError(f"--address {self.address!r} must be host:port or ray://host:port")
+        try:
+            socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_SECONDS).close()
+        except OSError as exc:
+            reason = "no answer" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+            raise HarnessError(f"cannot reach the Ray cluster at {self.address} ({reason} within "
+                               f"{CONNECT_SECONDS} s)") from exc
 
     def _start(self):
         try:
             import ray
         except ImportError as exc:
             raise HarnessError("--backend ray needs Ray: pip install -e '.[ray]'") from exc
+        if self.address:
+            self._check_reachable()
         env = {key: os.environ[key] for key in FORWARDED_ENV if key in os.environ}
+        # Ray installs its own SIGTERM handler (its node's shutdown, then a stack dump and abort: exit 134);
+        # the harness's (raise Terminated: the grid stops, its runs are recorded interrupted, exit 143) is
+        # put back, and what it raised is kept: Ray turns an exception raised while it waits into a
+        # KeyboardInterrupt.
+        harness_sigterm = signal.getsignal(signal.SIGTERM)
+
+        def on_sigterm(signum, frame):
+            try:
+                harness_sigterm(signum, frame)
+            except BaseException as exc:
+                self.stop_signals.append(exc)
+                raise
+
         try:
             context = ray.init(address=self.address, num_cpus=None if self.address else self.num_cpus,
                                runtime_env={"env_vars": env}, log_to_driver=False, include_dashboard=None)
         except ConnectionError as exc:
             raise HarnessError(f"cannot reach the Ray cluster at {self.address} ({exc})") from exc
+        finally:
+            if callable(harness_sigterm) and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, on_sigterm)
         url = getattr(context, "dashboard_url", None)
         print(f"ray: {'joined ' + self.address if self.address else 'started a local Ray'} with "
               f"{ray.cluster_resources().get('CPU', 0):g} CPUs, {ray.cluster_resources().get('GPU', 0):g} GPUs"
               + (f"; dashboard http://{url}" if url else ""))
         return ray
 
+    def _check_feasible(self, ray, resources: BudgetResources) -> None:
+        """A job no node can hold would wait forever: on the local Ray, one error before any is submitted;
+        on a joined cluster (an autoscaler may add nodes), a warning."""
+        total = ray.cluster_resources()
+        for kind, need in (("train", resources.train), ("collect", resources.collect)):
+            for what, asked, key in (("CPUs", need.cpus, "CPU"), ("GPUs", need.gpus, "GPU")):
+                if asked > total.get(key, 0):
+                    message = (f"the budget's resources.{kind} asks {asked:g} {what} per job; this Ray has "
+                               f"{total.get(key, 0):g}")
+                    if not self.address:
+                        raise HarnessError(f"{message} (--ray-cpus, or the budget's resources block)")
+                    print(f"warning: {message}: its jobs wait until the cluster grows")
+
     def run(self, grid, settings, resources, progress=True):
         ray = self._start()
         bar = None
         pending: dict = {}
+        datasets: dict = {}
+        stopped = None
         try:
+            self._check_feasible(ray, resources)
             def remote(fn, need):
                 return ray.remote(max_retries=MAX_RETRIES)(fn).options(num_cpus=need.cpus, num_gpus=need.gpus)
 
@@ -179,14 +236,35 @@ class RayBackend(GridBackend):
                 if not ready:
                     bar.update(running=running)
             return outcomes
-        except KeyboardInterrupt:  # Ctrl-C / SIGTERM: stop the grid; finished runs stay as they are
-            for ref in pending:
+        except KeyboardInterrupt as exc:  # Ctrl-C / SIGTERM: stop the grid; finished runs stay as they are
+            stopped = self.stop_signals[0] if self.stop_signals else exc
+            for ref in [*pending, *datasets.values()]:  # its worker killed: the runs it held are recorded below
                 ray.cancel(ref, force=True)
-            raise
+            raise stopped from None
         finally:
             if bar is not None:
                 bar.close()
             ray.shutdown()
+            if stopped is not None:
+                _record_killed_runs(grid, settings.out_root, stopped)
+
+
+def _record_killed_runs(grid: Grid, out_root: Path, exc: BaseException) -> None:
+    """Runs whose worker was killed, left `running` with no process behind them (their lock is free):
+    recorded `interrupted` (by Ctrl-C or SIGTERM, as `exc` says), as a stop of the local backend records them."""
+    for job in grid.train:
+        run_dir = RunDir.of(out_root, job.identity)
+        lock = Lock(run_dir.lock)
+        if not run_dir.record_path.exists() or not lock.acquire(wait=False):
+            continue
+        try:
+            record = run_dir.record()
+            if record is not None and record.status == "running":
+                run_dir.mark_interrupted(record, exc)
+        except HarnessError:  # an unreadable record: the next run of it says so
+            pass
+        finally:
+            lock.release()
 
 
 def make_backend(name: str, address: str | None = None, num_cpus: int | None = None) -> GridBackend:
