@@ -534,3 +534,79 @@ def test_rl_expert_files_are_checked_against_their_record_before_loading(tmp_pat
     with pytest.raises(HarnessError, match="lacks expert_normalize.npz"):
         expert("door")
     assert not marker.exists()
+
+
+# --- 3. Ray: an unreachable cluster, an infeasible job, SIGTERM (a real local Ray) ---------------
+def _harness(*argv, cwd=None):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+    return subprocess.Popen([sys.executable, "-m", "harness.cli", *map(str, argv)], env=env, cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_an_unreachable_ray_address_is_one_error_in_seconds(tmp_path):
+    pytest.importorskip("ray")
+    import socket
+
+    with socket.socket() as probe:  # a port nothing listens on
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    started = time.perf_counter()
+    proc = _harness("run", "--suite", "smoke", "--policies", "dp", "--budget", "smoke", "--backend", "ray",
+                    "--address", f"127.0.0.1:{port}", "--out", tmp_path / "runs", "--data", tmp_path / "data", "--quiet")
+    out, err = proc.communicate(timeout=120)
+    assert time.perf_counter() - started < 30
+    assert proc.returncode == 2 and err.strip().splitlines() == [
+        f"error: cannot reach the Ray cluster at 127.0.0.1:{port} (Connection refused within 10 s)"], err
+
+
+def test_a_job_larger_than_the_local_ray_is_one_error_not_a_wait(tmp_path):
+    pytest.importorskip("ray")
+    budget = tmp_path / "big.yaml"
+    budget.write_text(BUDGET.read_text().replace("  train: {cpus: 1}", "  train: {cpus: 64}"))
+    started = time.perf_counter()
+    proc = _harness("run", "--suite", "smoke", "--policies", "dp", "--budget", budget, "--backend", "ray",
+                    "--ray-cpus", "1", "--out", tmp_path / "runs", "--data", tmp_path / "data", "--quiet")
+    out, err = proc.communicate(timeout=180)
+    assert time.perf_counter() - started < 90
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    assert proc.returncode == 2 and lines[-1] == ("error: the budget's resources.train asks 64 CPUs per job; this Ray "
+                                                  "has 1 (--ray-cpus, or the budget's resources block)"), err
+    assert [line for line in lines if line.startswith("error:")] == lines[-1:]
+    assert not list((tmp_path / "data").rglob("*.zarr")) and not list((tmp_path / "runs").rglob("run.json"))
+
+
+@pytest.mark.sim
+def test_sigterm_under_ray_is_the_harness_stop_and_no_record_stays_running(tmp_path):
+    pytest.importorskip("ray")
+    pytest.importorskip("metaworld")
+    import signal
+
+    from helpers import write_random_store
+
+    from harness.jobs.runner import demo_path
+
+    config = resolve("smoke", "smoke", "dp")
+    write_random_store(demo_path(tmp_path / "data", type("Named", (), {"name": "smoke"}), "button-press-topdown",
+                                 config), config.image_size)  # demos ready: the job trains at once
+    proc = _harness("run", "--suite", "smoke", "--policies", "dp", "--budget", "smoke", "--backend", "ray",
+                    "--ray-cpus", "1", "--out", tmp_path / "runs", "--data", tmp_path / "data", "--quiet")
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("smoke", "button-press-topdown", "dp", "smoke", 0))
+    try:
+        deadline = time.time() + 120
+        while not (run_dir.eval_log.exists() and proc.poll() is None):  # training, past its first evaluation
+            assert time.time() < deadline and proc.poll() is None, proc.communicate()
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, err
+    assert err.strip().splitlines()[-1] == "error: terminated (SIGTERM)", err
+    assert "Aborted" not in err and "*** SIGTERM" not in err and "Traceback" not in err, err
+    record = json.loads(run_dir.record_path.read_text())
+    assert record["status"] == "interrupted" and record["error"] == "Terminated: stopped by SIGTERM", record
