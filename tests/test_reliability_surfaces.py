@@ -556,7 +556,8 @@ def test_an_unreachable_ray_address_is_one_error_in_seconds(tmp_path):
         port = probe.getsockname()[1]
     started = time.perf_counter()
     proc = _harness("run", "--suite", "smoke", "--policies", "dp", "--budget", "smoke", "--backend", "ray",
-                    "--address", f"127.0.0.1:{port}", "--out", tmp_path / "runs", "--data", tmp_path / "data", "--quiet")
+                    "--address", f"127.0.0.1:{port}", "--out", tmp_path / "runs", "--data", tmp_path / "data",
+                    "--quiet")
     out, err = proc.communicate(timeout=120)
     assert time.perf_counter() - started < 30
     assert proc.returncode == 2 and err.strip().splitlines() == [
