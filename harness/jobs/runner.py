@@ -23,7 +23,16 @@ from harness.devices import device_name
 from harness.errors import HarnessError
 from harness.evaluate.metrics import top_k_for_suite, top_k_phrase, top_k_success
 from harness.locks import Lock
-from harness.runs import DatasetRef, Evaluation, Layouts, RunDir, RunIdentity, RunRecord, RunTimings
+from harness.runs import (
+    DatasetRef,
+    Evaluation,
+    Layouts,
+    RunDir,
+    RunIdentity,
+    RunRecord,
+    RunTimings,
+    stored_dataset_path,
+)
 from harness.suites.base import Suite
 
 # Datasets up to this size are decoded into RAM for training; larger ones are read lazily.
@@ -72,8 +81,8 @@ def held_out_config(config: RunConfig) -> RunConfig | None:
     return dataclasses.replace(config, demos=probe.demos, demo_seed=probe.demo_seed, vision_probe=None)
 
 
-def vision_probe(suite: Suite, task: str, config: RunConfig, policy, data_root: Path, progress: bool, verify: bool,
-                 device) -> tuple[Callable, DatasetRef]:
+def vision_probe(suite: Suite, task: str, config: RunConfig, policy, run_dir: RunDir, data_root: Path,
+                 progress: bool, verify: bool, device) -> tuple[Callable, DatasetRef]:
     """The run's vision-reliance probe: held-out demos of the task (collected once, like the training
     demos, from the probe's own seed block) and the measurement on their fixed windows."""
     from harness.evaluate.vision import HeldOutWindows, measure
@@ -85,14 +94,16 @@ def vision_probe(suite: Suite, task: str, config: RunConfig, policy, data_root: 
     def measure_vision(weights, epoch: int, step: int):
         return measure(weights, windows, probe, epoch, step, device)
 
-    return measure_vision, dataset_ref(held_out, verified)
+    return measure_vision, dataset_ref(run_dir, held_out, verified)
 
 
 def layouts(suite: Suite, task: str, dataset: DemoDataset, evaluator) -> Layouts | None:
     """The evaluation episodes' object positions beside the training demonstrations' mean and std
-    (their first frames'); None where the suite names no task object."""
+    (their first frames'); None where the suite names no task object or the store holds no states."""
     import numpy as np
 
+    if "state" not in dataset.arrays:  # a store without simulator states (an import of actions alone)
+        return None
     starts = [dataset.episode_bounds(e)[0] for e in range(dataset.n_episodes)]
     demos = [suite.task_object_position(task, dataset.read("state", s, s + 1)[0]) for s in starts]
     if any(position is None for position in demos):
@@ -101,9 +112,10 @@ def layouts(suite: Suite, task: str, dataset: DemoDataset, evaluator) -> Layouts
     return Layouts(tuple(demos.mean(0).tolist()), tuple(demos.std(0).tolist()), tuple(evaluator.layouts()))
 
 
-def dataset_ref(dataset: DemoDataset, verified: bool) -> DatasetRef:
-    return DatasetRef(str(dataset.path), dataset.content_hash, dataset.n_episodes, dataset.n_frames,
-                      dataset.attrs.get("expert_success_rate"), verified)
+def dataset_ref(run_dir: RunDir, dataset: DemoDataset, verified: bool) -> DatasetRef:
+    """A demo store as a record names it: its path relative to the results root (stored_dataset_path)."""
+    return DatasetRef(stored_dataset_path(run_dir, dataset.path), dataset.content_hash, dataset.n_episodes,
+                      dataset.n_frames, dataset.attrs.get("expert_success_rate"), verified)
 
 
 def policy_source_hash(policy: str) -> str | None:
@@ -193,8 +205,23 @@ def run_one(suite: Suite, task: str, config: RunConfig, seed: int, out_root: Pat
     try:
         return _run_locked(suite, task, config, identity, run_dir, Path(data_root), progress, logger, restart, verify,
                            torch_device)
+    except OSError as exc:  # a full disk or a read-only folder outside the training itself (the record, the demos)
+        raise HarnessError(f"run {run_dir.path}: cannot write {exc.filename or 'a file'} ({exc.strerror or exc})") \
+            from exc
     finally:
         lock.release()
+
+
+def _record_stop(mark, record: RunRecord, exc: BaseException) -> str:
+    """`mark(record, exc)` (RunDir.mark_failed or mark_interrupted); when the record itself cannot be
+    written (the disk that failed the run is full), the words that say so: the old record stays, still
+    `running`, and the next run of it resumes it as interrupted."""
+    try:
+        mark(record, exc)
+    except OSError as write_error:
+        return (f"; its record could not be updated ({write_error.strerror or write_error}): the next run of it "
+                "resumes it as interrupted")
+    return ""
 
 
 def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentity, run_dir: RunDir,
@@ -214,7 +241,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
     dataset, verified = ensure_demos(suite, task, config, data_root, progress, verify)
     record = RunRecord(
         identity=identity, group=suite.group_of(task), config=config, config_hash=config_hash,
-        dataset=dataset_ref(dataset, verified),
+        dataset=dataset_ref(run_dir, dataset, verified),
         suite_config=dataclasses.asdict(suite.config), simulator_versions=suite.versions(),
         **provenance.environment(), started=previous.started if previous else now(),
         resumed_at_epochs=list(previous.resumed_at_epochs) if previous else [],
@@ -235,8 +262,8 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         sampler = WindowSampler(dataset, config.horizons, policy.obs_keys)
         probe, probe_epochs = None, ()
         if config.vision_probe is not None:
-            probe, record.vision_dataset = vision_probe(suite, task, config, policy, data_root, progress, verify,
-                                                        device)
+            probe, record.vision_dataset = vision_probe(suite, task, config, policy, run_dir, data_root, progress,
+                                                        verify, device)
             probe_epochs = tuple(config.vision_probe.epochs(config.train.epochs))
             run_dir.write_record(record)
         evaluator = Evaluator(config, suite, task, context, seed, run_dir, device=str(device))
@@ -270,14 +297,16 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:
-        run_dir.mark_interrupted(record, exc)
+        unrecorded = _record_stop(run_dir.mark_interrupted, record, exc)
+        if unrecorded:
+            print(f"warning: {run_dir.path} stopped{unrecorded}")
         raise
     except Exception as exc:
-        run_dir.mark_failed(record, exc)
-        if isinstance(exc, HarnessError):
+        unrecorded = _record_stop(run_dir.mark_failed, record, exc)
+        if isinstance(exc, HarnessError) and not unrecorded:
             raise
-        raise HarnessError(f"run {run_dir.path} failed ({exc.__class__.__name__}: {exc}); "
-                           f"traceback in {run_dir.record_path}") from exc
+        where = unrecorded or f"; traceback in {run_dir.record_path}"
+        raise HarnessError(f"run {run_dir.path} failed ({exc.__class__.__name__}: {exc}){where}") from exc
     finally:
         if evaluator is not None:
             evaluator.close()
