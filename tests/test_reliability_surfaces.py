@@ -423,6 +423,7 @@ TINY = {"    epochs: 10 ": "    epochs: 1 ", "    eval_untrained: true": "    ev
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # trains until the disk fills, then resumes
 def test_a_disk_that_fills_during_training_is_one_error_and_the_next_run_resumes(tmp_path):
     """The record stays as last written (`running`, whole), no temp is left, and the next run resumes it."""
     pytest.importorskip("metaworld")
@@ -563,6 +564,7 @@ def test_an_unreachable_ray_address_is_one_error_in_seconds(tmp_path):
         f"error: cannot reach the Ray cluster at 127.0.0.1:{port} (Connection refused within 10 s)"], err
 
 
+@pytest.mark.slow  # starts a local Ray
 def test_a_job_larger_than_the_local_ray_is_one_error_not_a_wait(tmp_path):
     pytest.importorskip("ray")
     budget = tmp_path / "big.yaml"
@@ -580,6 +582,7 @@ def test_a_job_larger_than_the_local_ray_is_one_error_not_a_wait(tmp_path):
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # a grid on a local Ray, stopped mid-training
 def test_sigterm_under_ray_is_the_harness_stop_and_no_record_stays_running(tmp_path):
     pytest.importorskip("ray")
     pytest.importorskip("metaworld")
