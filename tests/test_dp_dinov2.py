@@ -13,7 +13,8 @@ torch = require_torch_extra()
 from harness.budgets import parse_options, resolve, with_options  # noqa: E402
 from harness.errors import HarnessError  # noqa: E402
 from harness.policy_factory import build_policy  # noqa: E402
-from harness.report.write import method_key, provenance_note  # noqa: E402
+from harness.report.load import provenance_note  # noqa: E402
+from harness.report.tables import method_key  # noqa: E402
 from policies.dp_dinov2.dinov2_vit import TIMM_REPO, DinoV2ViTS14  # noqa: E402
 
 
@@ -89,6 +90,7 @@ def test_random_initialisation_is_explicit_recorded_and_labelled(no_caches):
     assert config.hash() != resolve("smoke", "metaworld", "dp_dinov2").hash()
 
 
+@pytest.mark.slow  # optimiser steps through a ViT-S/14
 def test_learns_on_a_fixed_batch_at_a_non_patch_multiple_image_size(no_caches):
     policy, config = build("random")
     policy.fit_normalizer({"action": {"min": -np.ones(4), "max": np.ones(4)},

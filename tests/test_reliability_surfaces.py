@@ -3,7 +3,6 @@ report's numbers, Ray, RL expert files, non-finite numbers, faults mid-run, reco
 folder. Each is one `error:` line (or a named warning) and a non-zero exit; nothing written is lost and
 nothing impossible is stored or reported."""
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -172,8 +171,8 @@ def _finished_record(tmp_path, seed=0, **numbers) -> RunDir:
     config = resolve("smoke", "metaworld", "dp")
     identity = RunIdentity("smoke", "button-press-topdown", "dp", "smoke", seed)
     record = RunRecord(identity=identity, group="easy", config=config, config_hash=config.hash(),
-                       dataset=DatasetRef("d.zarr", "0" * 64, 1, 1), suite_config=dataclasses.asdict(
-                           SuiteConfig.packaged("smoke")), simulator_versions={}, code_sha="x", python="3",
+                       dataset=DatasetRef("d.zarr", "0" * 64, 1, 1), suite_config=SuiteConfig.packaged(
+                           "smoke"), simulator_versions={}, code_sha="x", python="3",
                        platform="p", packages={}, started="2025-01-01T00:00:00+00:00", status="complete",
                        top_k=1, success_top_k=0.5, success_final=0.5)
     for key, value in numbers.items():
@@ -424,6 +423,7 @@ TINY = {"    epochs: 10 ": "    epochs: 1 ", "    eval_untrained: true": "    ev
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # trains until the disk fills, then resumes
 def test_a_disk_that_fills_during_training_is_one_error_and_the_next_run_resumes(tmp_path):
     """The record stays as last written (`running`, whole), no temp is left, and the next run resumes it."""
     pytest.importorskip("metaworld")
@@ -564,6 +564,7 @@ def test_an_unreachable_ray_address_is_one_error_in_seconds(tmp_path):
         f"error: cannot reach the Ray cluster at 127.0.0.1:{port} (Connection refused within 10 s)"], err
 
 
+@pytest.mark.slow  # starts a local Ray
 def test_a_job_larger_than_the_local_ray_is_one_error_not_a_wait(tmp_path):
     pytest.importorskip("ray")
     budget = tmp_path / "big.yaml"
@@ -581,6 +582,7 @@ def test_a_job_larger_than_the_local_ray_is_one_error_not_a_wait(tmp_path):
 
 
 @pytest.mark.sim
+@pytest.mark.slow  # a grid on a local Ray, stopped mid-training
 def test_sigterm_under_ray_is_the_harness_stop_and_no_record_stays_running(tmp_path):
     pytest.importorskip("ray")
     pytest.importorskip("metaworld")

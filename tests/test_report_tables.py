@@ -7,6 +7,7 @@ import pytest
 
 from harness.errors import HarnessError
 from harness.report import tables
+from harness.report.comparisons import COMPARISONS
 from harness.report.write import write_report
 
 
@@ -22,7 +23,7 @@ def by_label(table: pd.DataFrame) -> pd.DataFrame:
 def test_comparison_rows_come_from_runs_and_the_paper_with_dashes_where_missing():
     ours = aggregated([{"policy": "dp3", "budget": "cpu", "task": "push", "success_mean": 90.0},
                        {"policy": "dp3", "budget": "cpu", "task": "button-press-topdown", "success_mean": 80.0}])
-    keyed_cells, keyed_means = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    keyed_cells, keyed_means = tables.comparison_table(COMPARISONS["dp3_segmentation"], ours)
     assert keyed_cells.index[0] == tables.RowKey("DP3", "ours", "cpu") and keyed_cells.index[2].paper() == \
         tables.RowKey("DP3", "paper")
     cells, means = by_label(keyed_cells), by_label(keyed_means)
@@ -45,13 +46,13 @@ def test_a_task_with_seeds_of_current_and_older_code_shows_the_current_codes():
     ours = aggregated([{**older, "task": "push", "success_mean": 50.0},
                        {"policy": "dp3", "budget": "cpu", "task": "push", "success_mean": 90.0},
                        {**older, "task": "soccer", "success_mean": 70.0}])
-    cells, _ = tables.comparison_table(tables.COMPARISONS["dp3_segmentation"], ours)
+    cells, _ = tables.comparison_table(COMPARISONS["dp3_segmentation"], ours)
     assert cells.index[0].note == "older code abc"
     assert cells.iloc[0]["push"] == "90.0" and cells.iloc[0]["soccer"] == "70.0"
 
 
 def test_ablation_rows_use_the_papers_printed_average():
-    cells, means = map(by_label, tables.comparison_table(tables.COMPARISONS["ablation_components"],
+    cells, means = map(by_label, tables.comparison_table(COMPARISONS["ablation_components"],
                                                          aggregated([]).reindex(columns=["policy", "budget", "note",
                                                                                          "task", "success_mean",
                                                                                          "success_std"])))
@@ -75,7 +76,7 @@ def test_unknown_table_is_a_clear_error(tmp_path):
 
 
 def test_summary_average_is_table_1s_aggregation_over_groups():
-    from harness.report.write import summary_table
+    from harness.report.aggregate import summary_table
 
     rows = [("medium", "basketball", 100.0), ("medium", "sweep", 80.0), ("medium", "hammer", 90.0),
             ("hard", "push", 40.0)]
@@ -91,7 +92,7 @@ def test_summary_average_is_table_1s_aggregation_over_groups():
 
 
 def test_a_row_of_older_code_does_not_narrow_the_tasks_the_current_rows_average():
-    from harness.report.write import summary_table
+    from harness.report.aggregate import summary_table
 
     def row(policy, name, task, success, current=True, note=""):
         return {"suite": "metaworld", "group": "medium", "task": task, "policy": policy, "budget": "cpu",
@@ -107,7 +108,8 @@ def test_a_row_of_older_code_does_not_narrow_the_tasks_the_current_rows_average(
 
 
 def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure():
-    from harness.report.write import _run_cost, cost_table
+    from harness.report.aggregate import cost_table
+    from harness.report.load import run_cost
     from harness.runs import RunTimings
 
     class Record:
@@ -117,14 +119,14 @@ def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure(
 
     whole = RunTimings(1800.0, 100, 0.0, True, 3000.0, work_seconds=1500.0, work_cpu_seconds=2900.0)
     old_once = RunTimings(1200.0, 100, 0.0, True)  # older than the CPU and work fields, never resumed
-    assert _run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
-    assert _run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
-    assert all(np.isnan(v) for v in _run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
+    assert run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
+    assert run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
+    assert all(np.isnan(v) for v in run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
     # A record from before `resumed_at_epochs` names no resume: its start and finish tell.
-    assert np.isnan(_run_cost(Record(old_once, resumed=False, finished="2026-12-19T10:00:00+00:00"))["wall_seconds"])
-    assert RunTimings.work_of([[{"seconds": 1.0}], [{"seconds": 2.0}]], "seconds") == 3.0
-    assert RunTimings.work_of([[{"seconds": 1.0}], [{"epoch": 0}]], "seconds") is None
-    runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **_run_cost(r)}
+    assert np.isnan(run_cost(Record(old_once, resumed=False, finished="2026-12-19T10:00:00+00:00"))["wall_seconds"])
+    assert RunTimings.work_of([1.0, 2.0]) == 3.0
+    assert RunTimings.work_of([1.0, None]) is None  # a row older than the field
+    runs = pd.DataFrame([{"suite": "metaworld", "policy": "dp", "budget": "cpu", "note": "", **run_cost(r)}
                          for r in (Record(whole, True), Record(old_once, False), Record(old_once, True))])
     row = by_label(cost_table(runs, "metaworld")).loc["DP [ours, cpu]"]
     assert row.to_dict() == {"runs": "3", "wall (h)": "0.75 (2 of 3 runs measured)", "wall per run (min)": "22.5",

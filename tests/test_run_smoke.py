@@ -8,7 +8,8 @@ import pytest
 
 from harness.cli import main
 
-pytestmark = pytest.mark.sim
+# End to end: a module fixture runs `harness run` (three policies), then SIGTERM and worker CPU runs.
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
@@ -178,7 +179,7 @@ def test_report_writes_every_table_and_the_latex_compiles(smoke_run, tmp_path):
     import shutil
     import subprocess
 
-    from harness.report.write import TABLE_NAMES
+    from harness.report.comparisons import TABLE_NAMES
 
     _, root = smoke_run
     out = tmp_path / "report"
