@@ -331,6 +331,7 @@ def test_a_seed_recorded_with_and_without_its_policy_hash_counts_once(tmp_path, 
     import json
 
     from harness.jobs.runner import policy_source_hash
+    from harness.provenance import code_sha
     from harness.report.aggregate import aggregate
     from harness.report.load import load_runs
     from harness.runs import read_record
@@ -338,9 +339,16 @@ def test_a_seed_recorded_with_and_without_its_policy_hash_counts_once(tmp_path, 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu" / "seed_0"
     if read_record(source / "run.json").policy_source_hash is not None:
         pytest.skip("the committed DP seed 0 records its policy hash")
-    shutil.copytree(source, tmp_path / "a" / "seed_0")
+    head = code_sha()
+    if head.endswith("-dirty"):
+        pytest.skip("git can say a record is today's code only on a clean tree")
+    original = tmp_path / "a" / "seed_0"
+    shutil.copytree(source, original)
+    # As if it had run at HEAD: git then says it is today's policy code (whatever came after the study).
+    (original / "run.json").write_text(json.dumps({**json.loads((original / "run.json").read_text()),
+                                                   "code_sha": head}))
     rerun = tmp_path / "b" / "seed_0"
-    shutil.copytree(source, rerun)
+    shutil.copytree(original, rerun)
     record = json.loads((rerun / "run.json").read_text())
     record.update(policy_source_hash=policy_source_hash("dp"), started="2999-01-01T00:00:00+00:00")
     (rerun / "run.json").write_text(json.dumps(record))
@@ -384,7 +392,8 @@ def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(t
         target = runs / as_policy / "cpu" / f"seed_{seed % 2}"
         shutil.copytree(source / policy / "cpu" / f"seed_{seed}", target)
         record = json.loads((target / "run.json").read_text())
-        older = {"policy_source_hash": "0" * 64} if policy == "h3dp" else {}  # H3DP's code, as if changed since
+        # H3DP's code as if changed since; DP's as today's (whatever came after the committed study)
+        older = {"policy_source_hash": "0" * 64 if policy == "h3dp" else policy_source_hash("dp")}
         (target / "run.json").write_text(json.dumps({**record, "policy": as_policy, "seed": seed % 2, **older}))
     shutil.copytree(source / "h3dp" / "cpu" / "seed_1", runs / "h3dp-no-layering" / "cpu" / "seed_1")
     record = json.loads((runs / "h3dp-no-layering" / "cpu" / "seed_1" / "run.json").read_text())
