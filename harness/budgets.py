@@ -355,6 +355,12 @@ def variants() -> dict[str, dict[str, Any]]:
     return yaml.safe_load(text) or {}
 
 
+def ablation_variants() -> set[str]:
+    """The variants that ablate a method: every variant but the controls (`control: true`, the blind
+    control), which the methods' tables show beside the methods."""
+    return {name for name, variant in variants().items() if not variant.get("control", False)}
+
+
 def base_policy(name: str) -> str:
     """The registered policy behind a policy or variant name."""
     return variants().get(name, {}).get("policy", name)

@@ -20,5 +20,5 @@ h3dp-n6:               {policy: h3dp, label: "H3DP (N=6)", options: {n_layers: 6
 dp3-no-ideal:          {policy: dp3, label: "DP3 (no ideal segmentation)", options: {segmentation: no_ideal}}
 # The blind control (issue: vision reliance): Diffusion Policy with no visual input, proprioception
 # only, the same U-Net, horizons and training. What acting without seeing achieves; its vision
-# reliance is 0 by construction.
-dp-blind:              {policy: dp, label: "DP (blind: proprioception only)", options: {use_vision: false}}
+# reliance is 0 by construction. A control, not an ablation: the summary table shows it beside the methods.
+dp-blind:              {policy: dp, label: "DP (blind: proprioception only)", options: {use_vision: false}, control: true}

@@ -77,10 +77,11 @@ def per_task_table(long: pd.DataFrame, suite: str) -> tuple[pd.DataFrame, pd.Dat
 
 def summary_table(long: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Mean over each group's tasks that have our runs, and the average ± std over those tasks.
-    Methods only: ablation variants belong to their own tables."""
-    from harness.budgets import variants
+    Methods and controls only (the blind control is a row of the comparison): ablation variants
+    belong to their own tables."""
+    from harness.budgets import ablation_variants
 
-    long = long[~long.policy.isin(set(variants()))]
+    long = long[~long.policy.isin(ablation_variants())]
     ours_tasks = set(zip(long[long.source == "ours"].suite, long[long.source == "ours"].task, strict=True))
     subset = long[[(s, t) in ours_tasks for s, t in zip(long.suite, long.task, strict=True)]].copy()
     subset["column"] = subset.suite + " " + subset.group
@@ -90,7 +91,8 @@ def summary_table(long: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
     # Averages over the tasks every one of our methods of the current code has, so the rows average
     # the same tasks (a row of older code keeps "—" rather than narrowing every other row's tasks).
     ours = current_code_rows(subset[subset.source == "ours"])
-    common = set.intersection(*(set(zip(g.suite, g.task, strict=True)) for _, g in ours.groupby("method")))
+    tasks_of = [set(zip(g.suite, g.task, strict=True)) for _, g in ours.groupby("method")]
+    common = set.intersection(*tasks_of) if tasks_of else set()  # none: only older code's rows
     shared = subset[[(s, t) in common for s, t in zip(subset.suite, subset.task, strict=True)]]
     complete = shared.groupby("method").task.nunique() == len(common)
     shared = shared[shared.method.map(complete).fillna(False).astype(bool)]

@@ -153,13 +153,13 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
 
 def _write_intervals(writer: TableWriter, runs: pd.DataFrame, suite: str, out: Path, protocol: str,
                      older_code: bool) -> list[Path]:
-    """`--ci`: the suite's intervals table and probability-of-improvement figure for our methods (not
-    ablation variants), and, where the suite has ablation variants, one more for the variants beside
-    the methods they vary (`intervals_variants_<suite>`)."""
-    from harness.budgets import variants
+    """`--ci`: the suite's intervals table and probability-of-improvement figure for our methods and
+    controls (not ablation variants), and, where the suite has ablation variants, one more for the
+    variants beside the methods they vary (`intervals_variants_<suite>`)."""
+    from harness.budgets import ablation_variants
 
     in_suite = runs[runs.suite == suite]
-    is_variant = in_suite.policy.isin(set(variants()))
+    is_variant = in_suite.policy.isin(ablation_variants())
     written = []
     if is_variant.all():
         print(f"{suite}: only ablation variants, no methods; intervals table skipped")
