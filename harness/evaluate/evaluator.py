@@ -46,10 +46,9 @@ def _worker_setup(threads: int, egl_devices: list[str | None]) -> None:
         os.environ["MUJOCO_EGL_DEVICE_ID"] = egl
 
 
-def _make_env(config: RunConfig, suite: Suite, task: str, policy):
-    env = suite.make_env(task, image_size=tuple(config.image_size), camera=config.camera)
-    env.observe_only(tuple(policy.obs_keys))
-    return env
+def _make_env(config: RunConfig, suite: Suite, task: str):
+    # What it computes is set before every episode (`observe_only`): the policy's keys, rgb for a video.
+    return suite.make_env(task, image_size=tuple(config.image_size), camera=config.camera)
 
 
 def _load_policy(config: RunConfig, context, weights_path: str, device: str):
@@ -62,10 +61,10 @@ def _load_policy(config: RunConfig, context, weights_path: str, device: str):
     return policy.to(device).eval()
 
 
-def _grow(envs: list, count: int, config: RunConfig, suite: Suite, task: str, policy) -> list:
+def _grow(envs: list, count: int, config: RunConfig, suite: Suite, task: str) -> list:
     """`envs` with at least `count` environments (a lockstep group's), built on first need."""
     while len(envs) < count:
-        envs.append(_make_env(config, suite, task, policy))
+        envs.append(_make_env(config, suite, task))
     return envs
 
 
@@ -198,7 +197,7 @@ def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weight
         _worker["key"] = key
     else:
         _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
-    envs = _grow(_worker["envs"], min(config.eval.batch, len(seeds)), config, suite, task, _worker["policy"])
+    envs = _grow(_worker["envs"], min(config.eval.batch, len(seeds)), config, suite, task)
     episodes = _run_episodes(envs, _worker["policy"], config, seeds, video_dir, videos, execution, device)
     return WorkerReport(episodes, os.getpid(), time.process_time())
 
@@ -255,7 +254,7 @@ class Evaluator:
         try:
             if self.workers == 1:
                 envs = _grow(self._local_envs, min(self.config.eval.batch, len(seeds)), self.config, self.suite,
-                             self.task, policy)
+                             self.task)
                 results = _run_episodes(envs, policy, self.config, seeds, video, videos, self.execution, self.device)
             else:
                 weights = self.run_dir.eval_weights

@@ -83,14 +83,18 @@ def _chunk_errors(loss_fn, chunk: dict) -> tuple:
     return torch.cat([e for _, e in errors]), torch.cat([s for s, _ in errors])
 
 
+def _chunks(batch: dict, batch_size: int, device):
+    """The batch in chunks of `batch_size` windows, on `device`."""
+    for first in range(0, len(batch["action"]), batch_size):
+        yield {key: value[first:first + batch_size].to(device) for key, value in batch.items()}
+
+
 def _losses(loss_fn, batch: dict, batch_size: int, device) -> tuple:
     """(per-sample errors, their timesteps or None) over the whole batch, chunk i with noise seed NOISE_SEED + i."""
     import torch
 
     errors, steps = [], []
-    n = len(batch["action"])
-    for index, first in enumerate(range(0, n, batch_size)):
-        chunk = {key: value[first:first + batch_size].to(device) for key, value in batch.items()}
+    for index, chunk in enumerate(_chunks(batch, batch_size, device)):
         torch.manual_seed(NOISE_SEED + index)
         e, s = _chunk_errors(loss_fn, chunk)
         errors.append(e.cpu())
@@ -104,9 +108,8 @@ def _feature_spread(policy, batch: dict, batch_size: int, device) -> tuple[float
     import torch
 
     chunks = []
-    n = len(batch["action"])
-    for first in range(0, n, batch_size):
-        features = policy.visual_features({k: v[first:first + batch_size].to(device) for k, v in batch.items()})
+    for chunk in _chunks(batch, batch_size, device):
+        features = policy.visual_features(chunk)
         if features is None:
             return None, None
         chunks.append(features.float().cpu())

@@ -32,6 +32,7 @@ from harness.data.sampler import WindowSampler
 from harness.devices import autocast, grad_scaler
 from harness.errors import HarnessError
 from harness.runs import EpochRow, EvalResult, Evaluation, VisionReliance
+from harness.schema import from_mapping
 from harness.train.loggers import NoLogger
 
 
@@ -224,7 +225,7 @@ class Trainer:
         random.setstate(payload["rng"]["python"])
         self.loader.generator.set_state(payload["rng"]["loader"])
         # Checkpoints written before the probe existed carry no vision history.
-        vision = [VisionReliance(**{**row, "reliance_by_stage": tuple(row["reliance_by_stage"])})
+        vision = [from_mapping(VisionReliance, row, f"{path}: vision_history")
                   for row in payload.get("vision_history", [])]
         train = [EpochRow.from_json(row, f"{path}: train_history") for row in payload["train_history"]]
         evaluations = [Evaluation.from_json(row, f"{path}: eval_history") for row in payload["eval_history"]]
