@@ -131,10 +131,14 @@ class EvalConfig:
     # Episodes a worker runs side by side in lockstep, one batched inference for all of them
     # (synchronous execution; 1: one episode after another).
     batch: int = 1
+    # Training goes on while the worker processes evaluate a snapshot of the weights (its result is
+    # recorded when it arrives, at the latest before the next evaluation or checkpoint): the same
+    # outcomes as evaluating between epochs (separate processes, fixed seeds), less wall time.
+    overlap: bool = False
 
     # Settings added after runs were recorded: left out of the JSON form (and so of the config hash)
     # while at their default, so every earlier record keeps its hash.
-    OMITTED_AT_DEFAULT = ("top_k", "batch")
+    OMITTED_AT_DEFAULT = ("top_k", "batch", "overlap")
 
     def __post_init__(self):
         _at_least(self, episodes=1, workers=1, videos=0, batch=1)

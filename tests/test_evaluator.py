@@ -95,3 +95,46 @@ def test_lockstep_evaluation_is_reproducible_keeps_the_seed_order_and_the_traini
     finally:
         for env in envs:
             env.close()
+
+
+@pytest.mark.parametrize("policy_name,sampler", [("dp", "ddim"), ("h3dp", "ddim"), ("dp", "ddpm")])
+def test_an_episode_draws_the_same_noise_in_a_lockstep_batch_as_alone(policy_name, sampler):
+    """`noise_per_row` gives each batch row its episode's generator: a window's chunk predicted beside
+    batch-mates equals, to float rounding, the chunk it gets alone under `episode_rng` (the one-at-a-
+    time path), for DDIM (noise at a^T only) and DDPM (noise at every step); mismatched rows are refused."""
+    import dataclasses
+
+    import numpy as np
+    from helpers import policy_context_for_tests
+
+    from harness.evaluate.executors import predict_chunks
+    from harness.policy_factory import build_policy
+    from policies.common.diffusion import noise_per_row
+
+    config = resolve("smoke", "smoke", policy_name)
+    config = dataclasses.replace(config, diffusion={**config.diffusion, "sampler": sampler})
+    torch.manual_seed(0)
+    policy = build_policy(config, policy_context_for_tests(config)).eval()
+    h, w = config.image_size
+    rng = np.random.default_rng(0)
+    windows = [{"rgb": rng.integers(0, 255, (2, h, w, 3), dtype=np.uint8),
+                "depth": rng.uniform(0.5, 2.0, (2, h, w)).astype(np.float32),
+                "proprio": rng.normal(size=(2, 4)).astype(np.float32)} for _ in range(3)]
+    windows = [{key: window[key] for key in policy.obs_keys} for window in windows]
+    seeds = [1_000_000_000, 1_000_000_001, 1_000_000_002]
+    alone = []
+    for seed, window in zip(seeds, windows, strict=True):
+        with episode_rng(seed, "cpu"):
+            alone.append(predict_chunks(policy, [window], "cpu", config.horizons.obs_horizon)[0])
+            alone.append(predict_chunks(policy, [window], "cpu", config.horizons.obs_horizon)[0])  # its 2nd chunk
+    generators = [torch.Generator().manual_seed(seed) for seed in seeds]
+    together = []
+    for _ in range(2):
+        with noise_per_row(generators):
+            together.append(predict_chunks(policy, windows, "cpu", config.horizons.obs_horizon))
+    for i in range(3):
+        for chunk in (0, 1):
+            np.testing.assert_allclose(together[chunk][i], alone[2 * i + chunk], atol=1e-4)
+    assert not np.allclose(together[0][0], together[0][1], atol=1e-3)  # the rows' noise differs
+    with noise_per_row(generators[:2]), pytest.raises(ValueError, match="2 generators for a batch of 3"):
+        predict_chunks(policy, windows, "cpu", config.horizons.obs_horizon)

@@ -73,6 +73,76 @@ def test_resume_continues_from_latest_and_keeps_finished_evaluations(setup):
     assert state.step == 5 * resumed.steps_per_epoch
 
 
+class Running:
+    """An evaluation that runs beside training (`eval.overlap`) and ends once the trainer has trained
+    `epochs_to_run` more epochs; its weights were snapshotted at submission."""
+
+    def __init__(self, trainer: list, weights: dict, epochs_to_run: int):
+        self.trainer = trainer  # [the Trainer], filled once it is built
+        self.until = trainer[0].state.epoch + epochs_to_run
+        self.value = float(next(iter(weights.values())).flatten()[0])  # what the evaluated weights were
+        self.waited = False
+
+    def done(self) -> bool:
+        return self.trainer[0].state.epoch >= self.until
+
+    def result(self) -> EvalResult:
+        self.waited = self.waited or not self.done()
+        return EvalResult(self.value)
+
+
+def test_overlapping_evaluations_record_the_submitted_weights_in_epoch_order(setup):
+    """Training goes on while an evaluation runs; each result is of the weights at its own epoch, the
+    history stays in epoch order, and the trainer waits only where it must (a checkpoint after the
+    evaluated epoch, the next evaluation, the end)."""
+    make_trainer, tmp_path = setup
+    trainer: list = []
+    submitted: dict[int, Running] = {}
+    snapshots: dict[int, float] = {}
+
+    def evaluate(policy, epoch):
+        weights = {k: v.clone() for k, v in policy.state_dict().items()}
+        submitted[epoch] = Running(trainer, weights, epochs_to_run=1)
+        snapshots[epoch] = submitted[epoch].value
+        return submitted[epoch]
+
+    trainer.append(make_trainer(evaluate))
+    state = trainer[0].fit()
+    assert [row.epoch for row in state.eval_history] == [0, 2, 4, 5]
+    assert [row.result.success_rate for row in state.eval_history] == [snapshots[e] for e in (0, 2, 4, 5)]
+    assert len(set(snapshots.values())) == 4  # four different weights, each evaluation its own epoch's
+    assert not submitted[0].waited and not submitted[2].waited  # ended while the next epoch trained
+    assert submitted[5].waited  # the last one is waited for at the end
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
+    assert [row["epoch"] for row in eval_log(run_dir)] == [0, 2, 4, 5]
+
+
+def test_a_checkpoint_written_while_its_evaluation_ran_is_evaluated_again_on_resume(setup):
+    make_trainer, tmp_path = setup
+    trainer: list = []
+    calls = []
+
+    def evaluate(policy, epoch):
+        calls.append(epoch)
+        return Running(trainer, policy.state_dict(), epochs_to_run=5)  # still running at the crash
+
+    def crash_after_two(epoch):
+        if epoch == 2:
+            raise Crash()
+
+    trainer.append(make_trainer(evaluate, crash_after_two))
+    with pytest.raises(Crash):
+        trainer[0].fit()
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
+    assert calls == [0, 2]
+    # Epoch 0's result was waited for before epoch 1's checkpoint; epoch 2's was still running at its own.
+    assert [row["epoch"] for row in eval_log(run_dir)] == [0]
+    resumed = make_trainer(lambda policy, epoch: calls.append(epoch) or EvalResult(0.5))
+    state = resumed.fit()
+    assert calls == [0, 2, 2, 4, 5]  # epoch 2 again, from the checkpoint's weights, before training on
+    assert [row.epoch for row in state.eval_history] == [0, 2, 4, 5]
+
+
 def test_unreadable_checkpoint_is_a_clear_error(setup):
     from harness.errors import HarnessError
 

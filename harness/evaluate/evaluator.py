@@ -141,11 +141,17 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
                   device: str) -> list[EpisodeResult]:
     """Synchronous execution of up to len(envs) episodes side by side: at each step, one batched
     inference predicts the chunks of every episode that needs one (with T_a fixed, all of them that
-    are still running), as Diffusion Policy's vectorised env runners do. The policy's sampling noise
-    comes from the global stream seeded with the group's first episode seed, so an outcome is a
-    function of the weights, its seed and the evaluation's grouping (`eval.workers`, `eval.batch`),
-    all fixed by the config. (Batching alone already ties an episode to its batch-mates: it changes
-    floating-point rounding, ~1e-6 in an action, which a closed loop amplifies.)"""
+    are still running), as Diffusion Policy's vectorised env runners do. Each episode's sampling
+    noise comes from its own generator seeded with its seed (`diffusion.noise_per_row`), the draws
+    an episode run alone makes from torch's generator seeded alike (`episode_rng`): an episode gets
+    the same noise beside any batch-mates. Batching still changes floating-point rounding (~1e-6 in
+    an action), which a closed loop may amplify; bench/eval_lockstep.py counts the episodes that end
+    otherwise. A policy that samples outside `diffusion.sample` (CARP) draws from the group's stream,
+    seeded with its first episode seed."""
+    import torch
+
+    from policies.common.diffusion import noise_per_row
+
     results = []
     for first in range(0, len(seeds), len(envs)):
         group = seeds[first:first + len(envs)]
@@ -157,14 +163,16 @@ def _run_lockstep(envs: list, policy, config: RunConfig, seeds: list[int], video
             env.observe_only((*policy.obs_keys, *record))
         running = [EpisodeInProgress(env, seed, max_steps=config.eval.max_episode_steps, record=record)
                    for env, seed, record in zip(envs, group, records, strict=False)]  # a last group may be smaller
+        noise = [torch.Generator(device).manual_seed(seed) for seed in group]
         started = time.perf_counter()
         seconds = [0.0] * len(group)
         with episode_rng(group[0], device):  # the caller's stream (training's) is given back afterwards
             while live := [i for i, episode in enumerate(running) if not episode.done]:
                 due = [i for i in live if actors[i].observe(running[i].obs)]
                 if due:
-                    chunks = predict_chunks(policy, [actors[i].window() for i in due], device,
-                                            config.horizons.obs_horizon)
+                    with noise_per_row([noise[i] for i in due]):
+                        chunks = predict_chunks(policy, [actors[i].window() for i in due], device,
+                                                config.horizons.obs_horizon)
                     for i, chunk in zip(due, chunks, strict=True):
                         actors[i].add_chunk(chunk)
                 for i in live:
@@ -183,6 +191,7 @@ class WorkerReport:
     episodes: list[EpisodeResult]
     pid: int
     cpu_seconds: float
+    ended: float  # time.time() at its end: wall clocks compare across processes
 
 
 def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weights_path: str, seeds: list[int],
@@ -199,7 +208,45 @@ def _worker_evaluate(config: RunConfig, suite: Suite, task: str, context, weight
         _worker["policy"].load_state_dict(torch.load(weights_path, map_location="cpu", weights_only=True))
     envs = _grow(_worker["envs"], min(config.eval.batch, len(seeds)), config, suite, task)
     episodes = _run_episodes(envs, _worker["policy"], config, seeds, video_dir, videos, execution, device)
-    return WorkerReport(episodes, os.getpid(), time.process_time())
+    return WorkerReport(episodes, os.getpid(), time.process_time(), time.time())
+
+
+def _eval_result(results: list[EpisodeResult], seconds: float, cpu_seconds: float) -> EvalResult:
+    return EvalResult(float(np.mean([r.success for r in results])), tuple(results), seconds, cpu_seconds)
+
+
+class PendingEvaluation:
+    """An evaluation running in the evaluator's worker processes: `result()` waits for it. Its wall
+    seconds run from submission (`started`, time.time()) to its last worker's end; its CPU seconds are
+    the caller's at submission plus what each worker (by pid) spent since its previous report."""
+
+    def __init__(self, futures: list, seeds: list[int], started: float, caller_cpu_seconds: float,
+                 worker_cpu_seconds: dict[int, float]):
+        self._futures, self._seeds, self._started = futures, seeds, started
+        self._caller_cpu, self._worker_cpu = caller_cpu_seconds, worker_cpu_seconds
+        self._result: EvalResult | None = None
+
+    @classmethod
+    def finished(cls, result: EvalResult) -> PendingEvaluation:
+        pending = cls([], [], 0.0, 0.0, {})
+        pending._result = result
+        return pending
+
+    def done(self) -> bool:
+        return self._result is not None or all(future.done() for future in self._futures)
+
+    def result(self) -> EvalResult:
+        if self._result is None:
+            reports = [future.result() for future in self._futures]
+            worker_cpu = 0.0
+            for report in reports:
+                worker_cpu += report.cpu_seconds - self._worker_cpu.get(report.pid, 0.0)
+                self._worker_cpu[report.pid] = report.cpu_seconds
+            by_seed = {r.seed: r for report in reports for r in report.episodes}
+            self._result = _eval_result([by_seed[s] for s in self._seeds],
+                                        max(report.ended for report in reports) - self._started,
+                                        self._caller_cpu + worker_cpu)
+        return self._result
 
 
 class Evaluator:
@@ -220,6 +267,7 @@ class Evaluator:
         self._pool: ProcessPoolExecutor | None = None
         self._local_envs: list = []  # the in-process path's envs (one worker)
         self._worker_cpu_seconds: dict[int, float] = {}  # per worker pid, its CPU seconds at its last report
+        self._in_flight: PendingEvaluation | None = None
 
     def seeds(self, episodes: int) -> list[int]:
         return [seeding.eval_episode_seed(self.seed, i) for i in range(episodes)]
@@ -241,46 +289,51 @@ class Evaluator:
 
     def evaluate(self, policy, episodes: int | None = None, video_dir: Path | None = None) -> EvalResult:
         """Roll out `policy` (its current weights) on the first `episodes` evaluation seeds."""
+        return self.submit(policy, episodes, video_dir).result()
+
+    def submit(self, policy, episodes: int | None = None, video_dir: Path | None = None) -> PendingEvaluation:
+        """Start the evaluation of `policy`'s current weights and return at once where worker processes
+        run it (`eval.workers` > 1, or `eval.overlap`): the caller may go on training while they roll
+        out. The in-process path (one worker, no overlap) evaluates before it returns. One evaluation
+        at a time: an earlier one's `result()` is taken before the next is submitted (the workers read
+        one weights file)."""
         import torch
 
         seeds = self.seeds(self.config.eval.episodes if episodes is None else episodes)
         if not seeds:
             raise ValueError("an evaluation needs at least one episode")
+        if self._in_flight is not None and not self._in_flight.done():
+            raise RuntimeError("an evaluation is still running: take its result() before submitting another")
         videos = self.config.eval.videos if video_dir else 0
         video = str(video_dir) if video_dir else None
-        was_training = policy.training
-        policy.eval()
-        started, cpu_started, worker_cpu = time.perf_counter(), time.process_time(), 0.0
-        try:
-            if self.workers == 1:
+        started, wall_started, cpu_started = time.perf_counter(), time.time(), time.process_time()
+        if self.workers == 1 and not self.config.eval.overlap:
+            was_training = policy.training
+            policy.eval()
+            try:
                 envs = _grow(self._local_envs, min(self.config.eval.batch, len(seeds)), self.config, self.suite,
                              self.task)
                 results = _run_episodes(envs, policy, self.config, seeds, video, videos, self.execution, self.device)
-            else:
-                weights = self.run_dir.eval_weights
-                state = policy.state_dict()
-                write_atomic(weights, lambda tmp: torch.save(state, tmp))
-                if self._pool is None:
-                    threads = max(1, (os.cpu_count() or 1) // self.workers)
-                    egl = [egl_device_for_worker(i) for i in range(self.workers)] if self.device != "cpu" else []
-                    self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),
-                                                     initializer=_worker_setup, initargs=(threads, egl))
-                shares = [seeds[i::self.workers] for i in range(self.workers) if seeds[i::self.workers]]
-                futures = [self._pool.submit(_worker_evaluate, self.config, self.suite, self.task, self.context,
-                                             str(weights), share, video if i == 0 else None, videos, self.execution,
-                                             self.device)
-                           for i, share in enumerate(shares)]
-                reports = [f.result() for f in futures]
-                for report in reports:
-                    worker_cpu += report.cpu_seconds - self._worker_cpu_seconds.get(report.pid, 0.0)
-                    self._worker_cpu_seconds[report.pid] = report.cpu_seconds
-                by_seed = {r.seed: r for report in reports for r in report.episodes}
-                results = [by_seed[s] for s in seeds]
-        finally:
-            policy.train(was_training)
-        rate = float(np.mean([r.success for r in results]))
-        return EvalResult(rate, tuple(results), time.perf_counter() - started,
-                          time.process_time() - cpu_started + worker_cpu)
+            finally:
+                policy.train(was_training)
+            return PendingEvaluation.finished(_eval_result(results, time.perf_counter() - started,
+                                                           time.process_time() - cpu_started))
+        weights = self.run_dir.eval_weights
+        state = {key: value.detach().cpu() for key, value in policy.state_dict().items()}
+        write_atomic(weights, lambda tmp: torch.save(state, tmp))
+        if self._pool is None:
+            threads = max(1, (os.cpu_count() or 1) // self.workers)
+            egl = [egl_device_for_worker(i) for i in range(self.workers)] if self.device != "cpu" else []
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=get_context("spawn"),
+                                             initializer=_worker_setup, initargs=(threads, egl))
+        shares = [seeds[i::self.workers] for i in range(self.workers) if seeds[i::self.workers]]
+        futures = [self._pool.submit(_worker_evaluate, self.config, self.suite, self.task, self.context,
+                                     str(weights), share, video if i == 0 else None, videos, self.execution,
+                                     self.device)
+                   for i, share in enumerate(shares)]
+        self._in_flight = PendingEvaluation(futures, seeds, wall_started, time.process_time() - cpu_started,
+                                            self._worker_cpu_seconds)
+        return self._in_flight
 
     def close(self) -> None:
         if self._pool is not None:

@@ -26,7 +26,6 @@ from harness.locks import Lock
 from harness.runs import (
     CurvePoint,
     DatasetRef,
-    EvalResult,
     Evaluation,
     Layouts,
     RunDir,
@@ -230,7 +229,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
                 data_root: Path, progress: bool, logger: str, restart: bool, verify: bool, device) -> RunRecord:
     import torch
 
-    from harness.evaluate.evaluator import Evaluator
+    from harness.evaluate.evaluator import Evaluator, PendingEvaluation
     from harness.policy_factory import build_policy, policy_context_for
     from harness.train.loggers import open_logger
     from harness.train.trainer import Trainer, seed_everything
@@ -272,9 +271,9 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         record.layouts = layouts(suite, task, dataset, evaluator)
         final_epoch = config.train.epochs
 
-        def evaluate(eval_policy, epoch: int) -> EvalResult:
+        def evaluate(eval_policy, epoch: int) -> PendingEvaluation:
             videos = run_dir.videos if epoch == final_epoch else None
-            return evaluator.evaluate(eval_policy, video_dir=videos)
+            return evaluator.submit(eval_policy, video_dir=videos)  # `eval.overlap`: training goes on meanwhile
 
         trainer = Trainer(policy, sampler, config.train, run_dir, seed, evaluate=evaluate, progress=progress,
                           logger=open_logger(logger, run_dir, str(run_dir.path), config.to_dict()),

@@ -20,6 +20,7 @@ import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -101,7 +102,16 @@ class TrainState:
     vision_history: list[VisionReliance] | None = None
 
 
-EvaluateFn = Callable[[torch.nn.Module, int], EvalResult]
+class PendingEvaluation(Protocol):
+    """An evaluation that may still run beside training (harness.evaluate.evaluator.PendingEvaluation)."""
+
+    def done(self) -> bool: ...
+
+    def result(self) -> EvalResult: ...
+
+
+# (weights to evaluate, epoch) -> its result, or an evaluation of a snapshot of them still running.
+EvaluateFn = Callable[[torch.nn.Module, int], EvalResult | PendingEvaluation]
 # (weights to probe, epoch, step) -> a vision-reliance measurement (harness.evaluate.vision.measure).
 ProbeFn = Callable[[torch.nn.Module, int, int], VisionReliance]
 
@@ -146,6 +156,8 @@ class Trainer:
         # The run's config hash, carried by every checkpoint: resuming under another config is refused.
         self.config_hash = config_hash
         self.resumed_at_epoch: int | None = None  # set by fit(): the epoch its checkpoint had reached
+        # The evaluation handed to `evaluate` and not yet recorded: (epoch, step, its line's note, it).
+        self._pending: tuple[int, int, str, EvalResult | PendingEvaluation] | None = None
 
     def _start_phase(self, index: int) -> None:
         """A fresh optimiser and LR schedule over the phase's parameters."""
@@ -172,6 +184,11 @@ class Trainer:
 
     # --- checkpointing -------------------------------------------------------------------------
     def save(self) -> None:
+        """The checkpoint at the current epoch. An evaluation of an earlier epoch still running is waited
+        for (its weights are gone from the checkpoint); one of this epoch's is kept if it has ended and
+        else left out: a resumed run evaluates the checkpoint's weights again."""
+        if self._pending is not None:
+            self._collect(wait=self._pending[0] < self.state.epoch)
         payload = {
             "epoch": self.state.epoch, "step": self.state.step, "phase": self.phase_index,
             "config_hash": self.config_hash, "precision": self.config.precision,
@@ -276,12 +293,23 @@ class Trainer:
         self.logger.log({"vision/reliance": probe.reliance, "vision/loss_true": probe.loss_true}, self.state.step)
         return f", vision reliance {probe.reliance:+.3f} ± {probe.reliance_std:.3f}"
 
-    def _evaluate(self, epoch: int, bar, note: str = "") -> None:
-        result = self.evaluate(self.eval_policy(), epoch)
-        self.state.eval_history.append(Evaluation(epoch, self.state.step, result))
-        bar.write(f"epoch {epoch}: success {100 * result.success_rate:.0f}% ({len(result.episodes)} episodes){note}")
-        self.logger.log({"eval/success_rate": result.success_rate}, self.state.step)
-        self.save()  # an evaluation is never lost once done
+    def _evaluate(self, epoch: int, note: str = "") -> None:
+        self._collect(wait=True)  # one evaluation at a time (`eval.overlap` runs it beside training)
+        self._pending = (epoch, self.state.step, note, self.evaluate(self.eval_policy(), epoch))
+        self.save()  # an evaluation is never lost once done; one still running is redone from this checkpoint
+
+    def _collect(self, wait: bool) -> None:
+        """Record the evaluation handed to the evaluator if it has ended (`wait`: once it has)."""
+        if self._pending is None:
+            return
+        epoch, step, note, pending = self._pending
+        if isinstance(pending, EvalResult) or wait or pending.done():
+            result = pending if isinstance(pending, EvalResult) else pending.result()
+            self._pending = None
+            self.state.eval_history.append(Evaluation(epoch, step, result))
+            tqdm.write(f"epoch {epoch}: success {100 * result.success_rate:.0f}% ({len(result.episodes)} episodes)"
+                       f"{note}")
+            self.logger.log({"eval/success_rate": result.success_rate}, step)
 
     def fit(self) -> TrainState:
         resumed = self.load()
@@ -295,11 +323,17 @@ class Trainer:
             # The untrained weights are probed only before the first epoch (a resumed run's are trained).
             untrained = self.state.epoch == 0 and 0 in self._probe_epochs and 0 not in probed_epochs
             note = self._probe(0) if untrained else ""
-            if self.evaluate is not None and self.config.eval_untrained and 0 not in done_epochs:
-                self._evaluate(0, bar, note)
+            if self.evaluate is not None and self.config.eval_untrained and self.state.epoch == 0 \
+                    and 0 not in done_epochs:
+                self._evaluate(0, note)
             elif note:
                 bar.write(f"epoch 0{note}")
                 self.save()
+            # A checkpoint written while its own epoch's evaluation still ran (`eval.overlap`) holds the
+            # weights to evaluate again.
+            if self.evaluate is not None and self.state.epoch > 0 and self._is_eval_epoch(self.state.epoch) \
+                    and self.state.epoch not in done_epochs:
+                self._evaluate(self.state.epoch)
             for epoch in range(self.state.epoch + 1, self.config.epochs + 1):
                 if self._phase_of(epoch) != self.phase_index:
                     self._start_phase(self._phase_of(epoch))
@@ -316,14 +350,18 @@ class Trainer:
                 probed = epoch in self._probe_epochs
                 if probed:
                     note += self._probe(epoch)
+                self._collect(wait=False)  # an evaluation that ended during this epoch
                 if self.evaluate is not None and self._is_eval_epoch(epoch) and epoch not in done_epochs:
-                    self._evaluate(epoch, bar, note)
+                    self._evaluate(epoch, note)
                 elif probed or epoch % self.config.checkpoint_every_epochs == 0 or epoch == self.config.epochs:
                     if probed:
                         bar.write(f"epoch {epoch}{note}")
                     self.save()  # a probe, like an evaluation, is kept once done
                 if self.on_epoch_end is not None:
                     self.on_epoch_end(epoch)
+            if self._pending is not None:  # the last evaluation, still running beside the last epochs
+                self._collect(wait=True)
+                self.save()
         self.logger.close()
         return self.state
 

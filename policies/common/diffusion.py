@@ -141,12 +141,38 @@ def record_trajectory() -> Iterator[list[tuple[int, torch.Tensor]]]:
         _trajectory.reset(token)
 
 
+# A batched evaluation (episodes in lockstep) hands each batch row its episode's own generator, so an
+# episode draws the same noise beside any batch-mates as it does alone, without an argument threaded
+# through every policy's predict_action.
+_row_generators: contextvars.ContextVar[list | None] = contextvars.ContextVar("row_generators", default=None)
+
+
+@contextlib.contextmanager
+def noise_per_row(generators: list[torch.Generator]) -> Iterator[None]:
+    """Inside the block, `sample` draws batch row i's noise from generators[i] (the batch must have
+    len(generators) rows): the initial a^T and, for DDPM, every step's noise."""
+    token = _row_generators.set(list(generators))
+    try:
+        yield
+    finally:
+        _row_generators.reset(token)
+
+
 @torch.no_grad()
 def sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], shape: tuple[int, ...], scheduler,
            inference_timesteps: int, generator: torch.Generator | None = None,
            device: torch.device | str = "cpu") -> torch.Tensor:
-    """Run the reverse process from Gaussian noise. `denoiser(a_t, t)` may condition on t (H3DP does)."""
-    actions = torch.randn(shape, generator=generator, device=device)
+    """Run the reverse process from Gaussian noise. `denoiser(a_t, t)` may condition on t (H3DP does).
+    Noise comes from `generator`, else from the rows' generators of `noise_per_row`, else from torch's."""
+    from diffusers.utils.torch_utils import randn_tensor
+
+    rows = _row_generators.get()
+    if generator is None and rows is not None:
+        if len(rows) != shape[0]:
+            raise ValueError(f"noise_per_row holds {len(rows)} generators for a batch of {shape[0]}")
+        generator = rows  # diffusers draws row i from generator[i] (randn_tensor, DDPMScheduler.step)
+    # A single generator or none: torch.randn(shape) itself; a list: each row from its own generator.
+    actions = randn_tensor(shape, generator=generator, device=torch.device(device))
     scheduler.set_timesteps(inference_timesteps)
     trajectory = _trajectory.get()
     for t in scheduler.timesteps:
