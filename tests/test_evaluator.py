@@ -138,3 +138,41 @@ def test_an_episode_draws_the_same_noise_in_a_lockstep_batch_as_alone(policy_nam
     assert not np.allclose(together[0][0], together[0][1], atol=1e-3)  # the rows' noise differs
     with noise_per_row(generators[:2]), pytest.raises(ValueError, match="2 generators for a batch of 3"):
         predict_chunks(policy, windows, "cpu", config.horizons.obs_horizon)
+
+
+@pytest.mark.sim
+def test_worker_evaluations_wait_unless_they_overlap_and_agree_either_way(tmp_path):
+    """Through the worker pool, an evaluation without `eval.overlap` has ended when `submit` returns
+    (training waits for it); with it, `submit` hands back a running one whose result is the same
+    episodes, outcome for outcome."""
+    import dataclasses
+
+    from helpers import policy_context_for_tests
+
+    from harness import registry
+    from harness.evaluate.evaluator import Evaluator
+    from harness.policy_factory import build_policy
+    from harness.runs import RunDir
+    from harness.suites.base import SuiteConfig
+
+    config = resolve("smoke", "smoke", "dp")
+    suite = registry.get("suites", "metaworld")(SuiteConfig.packaged("smoke"))
+    torch.manual_seed(0)
+    policy = build_policy(config, policy_context_for_tests(config))
+    results = {}
+    for overlap in (False, True):
+        run_config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, workers=2, episodes=4,
+                                                                          max_episode_steps=10, overlap=overlap))
+        run_dir = RunDir(tmp_path / str(overlap))
+        run_dir.path.mkdir()
+        evaluator = Evaluator(run_config, suite, "button-press-topdown", policy_context_for_tests(config), 0, run_dir)
+        try:
+            pending = evaluator.submit(policy)
+            if not overlap:
+                assert pending.done()
+            results[overlap] = pending.result()
+        finally:
+            evaluator.close()
+    assert [(e.seed, e.success, e.length) for e in results[False].episodes] == \
+        [(e.seed, e.success, e.length) for e in results[True].episodes]
+    assert results[True].seconds > 0 and results[True].cpu_seconds > 0

@@ -292,11 +292,11 @@ class Evaluator:
         return self.submit(policy, episodes, video_dir).result()
 
     def submit(self, policy, episodes: int | None = None, video_dir: Path | None = None) -> PendingEvaluation:
-        """Start the evaluation of `policy`'s current weights and return at once where worker processes
-        run it (`eval.workers` > 1, or `eval.overlap`): the caller may go on training while they roll
-        out. The in-process path (one worker, no overlap) evaluates before it returns. One evaluation
-        at a time: an earlier one's `result()` is taken before the next is submitted (the workers read
-        one weights file)."""
+        """Start the evaluation of `policy`'s current weights. Under `eval.overlap` it returns at once
+        while the worker processes roll out (a pool of one where `eval.workers` is 1): the caller may
+        go on training. Otherwise it returns once the evaluation has ended. One evaluation at a time:
+        an earlier one's `result()` is taken before the next is submitted (the workers read one
+        weights file)."""
         import torch
 
         seeds = self.seeds(self.config.eval.episodes if episodes is None else episodes)
@@ -333,6 +333,8 @@ class Evaluator:
                    for i, share in enumerate(shares)]
         self._in_flight = PendingEvaluation(futures, seeds, wall_started, time.process_time() - cpu_started,
                                             self._worker_cpu_seconds)
+        if not self.config.eval.overlap:  # the caller waits, as training does between epochs by default
+            self._in_flight.result()
         return self._in_flight
 
     def close(self) -> None:
