@@ -32,6 +32,11 @@ from harness.budgets import resolve
 from harness.policy_factory import build_policy, policy_context
 
 
+def failure(exc: BaseException) -> str:
+    """An exception's class and the first line of its message."""
+    return f"{exc.__class__.__name__}: {(str(exc).strip().splitlines() or [''])[0]}"[:200]
+
+
 def fresh_policy(name: str):
     config = resolve("cpu", "metaworld", name)
     torch.manual_seed(0)
@@ -50,7 +55,11 @@ def train_levers(name: str, repeats: int, compile_: bool) -> list[dict]:
         loss = torch.compile(policy.compute_loss) if lever == "compile" else policy.compute_loss
         step = train_step_fn(policy, lambda loss=loss, batch=batch: loss(batch)[0])
         started = time.perf_counter()
-        step()
+        try:
+            step()
+        except Exception as exc:  # inductor's failures are the lever's result, not the benchmark's end
+            rows.append({"part": "train step", "policy": name, "lever": lever, "error": failure(exc)})
+            continue
         first = time.perf_counter() - started
         rows.append({"part": "train step", "policy": name, "lever": lever, "seconds": median_seconds(step, repeats, 1),
                      "first_call_seconds": first})
@@ -83,10 +92,13 @@ def inference_levers(name: str, repeats: int, compile_: bool) -> list[dict]:
                     if hasattr(policy, module):
                         setattr(policy, module, torch.compile(getattr(policy, module)))
                 started = time.perf_counter()
-                difference = float((predict() - reference).abs().max())
-                rows.append({"part": "inference b1", "policy": name, "lever": "compile",
-                             "first_call_seconds": time.perf_counter() - started,
-                             "seconds": median_seconds(predict, repeats, 2), "max_action_difference": difference})
+                try:
+                    difference = float((predict() - reference).abs().max())
+                    rows.append({"part": "inference b1", "policy": name, "lever": "compile",
+                                 "first_call_seconds": time.perf_counter() - started,
+                                 "seconds": median_seconds(predict, repeats, 2), "max_action_difference": difference})
+                except Exception as exc:
+                    rows.append({"part": "inference b1", "policy": name, "lever": "compile", "error": failure(exc)})
     finally:
         torch.set_num_threads(threads)
     return rows
@@ -131,7 +143,8 @@ def main() -> None:
     rows += render_levers(args.repeats)
     today = {(row["part"], row["policy"]): row["seconds"] for row in rows if row["lever"] in ("eager", "today")}
     for row in rows:
-        row["today_over_lever"] = today[row["part"], row["policy"]] / row["seconds"]
+        if "seconds" in row:
+            row["today_over_lever"] = today[row["part"], row["policy"]] / row["seconds"]
         print(json.dumps(row), flush=True)
 
 
