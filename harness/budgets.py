@@ -25,7 +25,7 @@ from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping, load_yaml
 from harness.seeding import MAX_SEED
 
-BUDGET_NAMES = ("smoke", "quick", "cpu", "paper")
+BUDGET_NAMES = ("smoke", "quick", "cpu", "long", "paper")
 
 
 @dataclass(frozen=True)
@@ -284,7 +284,10 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-def load_budget(name_or_path: str) -> dict[str, Any]:
+def load_budget(name_or_path: str, _extending: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A budget's sections, read from a packaged name or a .yaml path. `extends: NAME` (a packaged
+    budget or a path, relative to the extending file) starts from that budget's sections; this one's
+    values replace it key by key (nested mappings merged)."""
     path = Path(name_or_path)
     if path.suffix in (".yaml", ".yml"):
         if not path.exists():
@@ -304,15 +307,15 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
         raw = load_yaml(text, source)
     except yaml.YAMLError as exc:
         raise HarnessError(f"{source}: invalid YAML ({exc.__class__.__name__})") from exc
-    if not isinstance(raw, dict) or "defaults" not in raw or "name" not in raw:
-        raise HarnessError(f"{source}: a budget needs `name` and `defaults`")
-    unknown = sorted(set(raw) - {"name", "description", "defaults", "suites", "resources"})
+    if not isinstance(raw, dict) or "name" not in raw or ("defaults" not in raw and "extends" not in raw):
+        raise HarnessError(f"{source}: a budget needs `name` and `defaults` (or `extends`)")
+    unknown = sorted(set(raw) - {"name", "description", "extends", "defaults", "suites", "resources"})
     if unknown:
         raise HarnessError(f"{source}: unknown top-level key(s) {', '.join(unknown)}")
     if not isinstance(raw.get("description", ""), str):
         raise HarnessError(f"{source}: description should be text, got {type(raw['description']).__name__}")
     # Sections normalised to mappings (an empty one reads {}), so resolving never meets a None.
-    raw["defaults"] = _mapping(raw["defaults"], f"{source}: defaults")
+    raw["defaults"] = _mapping(raw.get("defaults"), f"{source}: defaults")
     raw["suites"] = _mapping(raw.get("suites"), f"{source}: suites")
     for suite, block in raw["suites"].items():
         block = raw["suites"][suite] = dict(_mapping(block, f"{source}: suites.{suite}"))
@@ -321,7 +324,23 @@ def load_budget(name_or_path: str) -> dict[str, Any]:
             block["groups"] = {group: _mapping(values, f"{source}: suites.{suite}.groups.{group}")
                                for group, values in groups.items()}
     raw["_source"] = source
+    if "extends" in raw:
+        raw = _extended(raw, path.parent if path.suffix in (".yaml", ".yml") else None, (*_extending, source))
     return raw
+
+
+def _extended(raw: dict[str, Any], folder: Path | None, chain: tuple[str, ...]) -> dict[str, Any]:
+    """`raw` over the budget it extends (its defaults, suites and resources merged key by key)."""
+    source, parent = raw["_source"], raw.pop("extends")
+    if not isinstance(parent, str):
+        raise HarnessError(f"{source}: extends should name a budget, got {type(parent).__name__} {parent!r}")
+    if parent not in BUDGET_NAMES and folder is not None and not Path(parent).is_absolute():
+        parent = str(folder / parent)
+    if parent in chain or f"budget {parent}" in chain:
+        raise HarnessError(f"{source}: extends {parent}, which extends it back ({' -> '.join(chain)})")
+    base = load_budget(parent, chain)
+    merged = {key: _merge(base.get(key) or {}, raw.get(key) or {}) for key in ("defaults", "suites", "resources")}
+    return {**raw, **merged, "description": raw.get("description", base.get("description", ""))}
 
 
 @dataclass(frozen=True)

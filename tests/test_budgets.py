@@ -81,3 +81,26 @@ def test_bad_budgets(tmp_path):
         resolve(str(bad), "metaworld", "dp")
     with pytest.raises(HarnessError, match="does not exist"):
         resolve(str(tmp_path / "missing.yaml"), "metaworld", "dp")
+
+
+def test_a_budget_extends_another_key_by_key(tmp_path):
+    """`long` is `cpu` with its epochs, evaluation and probe cadence replaced; everything else is cpu's
+    (models, data, evaluation protocol). A budget file may extend a packaged budget or a file beside it;
+    a loop of extends and a non-name are one error each."""
+    cpu, long = resolve("cpu", "metaworld", "h3dp"), resolve("long", "metaworld", "h3dp")
+    assert (long.budget, long.train.epochs, long.train.eval_every_epochs) == ("long", 500, 50)
+    assert long.vision_probe.every_epochs == 10 and long.vision_probe.windows == cpu.vision_probe.windows
+    assert long.policy_options == cpu.policy_options and long.eval == cpu.eval and long.demos == cpu.demos
+    assert resolve("long", "maniskill", "dp").horizons == resolve("cpu", "maniskill", "dp").horizons
+    base = tmp_path / "base.yaml"
+    base.write_text("name: base\nextends: cpu\ndefaults: {demos: 7}\n")
+    child = tmp_path / "child.yaml"
+    child.write_text("name: child\nextends: base.yaml\ndefaults: {train: {epochs: 3}}\n")
+    config = resolve(str(child), "metaworld", "dp")
+    assert (config.budget, config.demos, config.train.epochs, config.train.lr) == ("child", 7, 3, cpu.train.lr)
+    base.write_text("name: base\nextends: child.yaml\n")
+    with pytest.raises(HarnessError, match="extends it back"):
+        resolve(str(child), "metaworld", "dp")
+    child.write_text("name: child\nextends: [cpu]\n")
+    with pytest.raises(HarnessError, match="extends should name a budget"):
+        resolve(str(child), "metaworld", "dp")
