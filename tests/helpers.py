@@ -99,3 +99,21 @@ def copy_run_as_current_code(source, destination):
     path = destination / "run.json"
     record = json.loads(path.read_text())
     path.write_text(json.dumps({**record, "policy_source_hash": policy_source_hash(record["policy"])}))
+
+
+def write_robomimic_file(path, steps: int = 3, state_dim: int = 10, edit=None):
+    """A robomimic-shaped HDF5 file: one Lift demo of `steps` zero states (`state_dim` wide: Lift's
+    model has 10, another model's more) and 7-d actions, changed by `edit(file)` when given."""
+    import json
+
+    import h5py
+
+    with h5py.File(path, "w") as file:
+        data = file.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": "Lift"})
+        demo = data.create_group("demo_0")
+        demo.create_dataset("states", data=np.zeros((steps, state_dim)))
+        demo.create_dataset("actions", data=np.zeros((steps, 7)))
+        if edit is not None:
+            edit(file)
+    return path

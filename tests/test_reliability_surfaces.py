@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import write_robomimic_file
 
 from harness.budgets import resolve
 from harness.cli import main
@@ -27,20 +28,6 @@ def one_error(rc, err, message):
 
 
 # --- 1. importers check their files before replaying ------------------------------------------------
-def _robomimic(path: Path, edit=None) -> Path:
-    """A robomimic-shaped file (one Lift demo of 3 steps), changed by `edit(file)`."""
-    h5py = pytest.importorskip("h5py")
-    with h5py.File(path, "w") as file:
-        data = file.create_group("data")
-        data.attrs["env_args"] = json.dumps({"env_name": "Lift"})
-        demo = data.create_group("demo_0")
-        demo.create_dataset("states", data=np.zeros((3, 10)))
-        demo.create_dataset("actions", data=np.zeros((3, 7)))
-        if edit is not None:
-            edit(file)
-    return path
-
-
 def _replace(group, key, **dataset):
     del group[key]
     group.create_dataset(key, **dataset)
@@ -82,7 +69,8 @@ ROBOMIMIC_CASES = {
 @pytest.mark.parametrize("case", ROBOMIMIC_CASES)
 def test_a_broken_robomimic_file_is_one_error_before_any_work(tmp_path, capsys, case):
     edit, message = ROBOMIMIC_CASES[case]
-    source = _robomimic(tmp_path / "lift.hdf5", edit)
+    pytest.importorskip("h5py")
+    source = write_robomimic_file(tmp_path / "lift.hdf5", edit=edit)
     out = tmp_path / "out.zarr"
     started = time.perf_counter()
     rc, err, _ = cli(capsys, "import-robomimic", source, "--out", out, "--quiet")

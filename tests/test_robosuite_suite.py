@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from helpers import rendered_and_ray_cast_depths
+from helpers import rendered_and_ray_cast_depths, write_robomimic_file
 
 pytestmark = pytest.mark.sim
 
@@ -177,13 +177,7 @@ def test_robomimic_import_replays_states_to_our_rgb_d(suite, tmp_path):
 def test_robomimic_file_from_another_model_is_one_clear_error(suite, tmp_path, capsys):
     from harness.cli import main
 
-    source = tmp_path / "other.hdf5"
-    with h5py.File(source, "w") as file:
-        data = file.create_group("data")
-        data.attrs["env_args"] = json.dumps({"env_name": "Lift"})
-        demo = data.create_group("demo_0")
-        demo.create_dataset("states", data=np.zeros((5, 33)))
-        demo.create_dataset("actions", data=np.zeros((5, 7)))
+    source = write_robomimic_file(tmp_path / "other.hdf5", steps=5, state_dim=33)
     out = tmp_path / "out.zarr"
     assert main(["import-robomimic", str(source), "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
