@@ -54,14 +54,15 @@ def test_config_hash_is_stable_and_sensitive():
 
 
 def test_eval_settings_added_later_keep_earlier_records_hashes_at_their_default():
-    """The committed cpu records (results/runs) were hashed before eval.batch and the vision probe
-    existed; at its default (1) eval.batch stays out of the hash, and so does an absent probe; any
-    other value is in it (the cpu budget now probes, so its runs hash anew)."""
+    """The committed cpu records (results/runs) were hashed before eval.batch, eval.overlap and the
+    vision probe existed; at their defaults (1, off) they stay out of the hash, and so does an absent
+    probe; any other value is in it (the cpu budget now probes and batches, so its runs hash anew)."""
     import dataclasses
 
     probed = resolve("cpu", "metaworld", "dp")
-    config = dataclasses.replace(probed, vision_probe=None)
-    assert config.eval.batch == 1 and "batch" not in config.to_dict()["eval"]
+    assert probed.eval.batch == 10 and not probed.eval.overlap  # the cpu budget's lockstep (issue 34)
+    config = dataclasses.replace(probed, vision_probe=None, eval=dataclasses.replace(probed.eval, batch=1))
+    assert "batch" not in config.to_dict()["eval"] and "overlap" not in config.to_dict()["eval"]
     assert config.hash() == "3fab49017dea252c"  # results/runs/metaworld/button-press-topdown/dp/cpu/seed_0
     assert probed.hash() != config.hash() and probed.to_dict()["vision_probe"]["demo_seed"] == 9999
     batched = dataclasses.replace(config, eval=dataclasses.replace(config.eval, batch=10))

@@ -28,6 +28,10 @@ defaults:
     workers: 2
     max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
+    # Each worker steps its 10 episodes side by side, one batched inference for all of them, each
+    # episode's noise from its own seed: 1.49x faster evaluations of H3DP, the same outcome and length
+    # in 60 of 60 episodes (bench/run_speed.py; docs/design-choices.md, "Run speed").
+    batch: 10
   # Vision reliance (harness.evaluate.vision): the loss on 256 held-out windows of 5 demos from demo
   # seed 9999 with true and with shuffled visual input, at epoch 0, with every evaluation and at the end.
   vision_probe: {demos: 5, windows: 256, shuffles: 3, every_epochs: 5, batch_size: 64}

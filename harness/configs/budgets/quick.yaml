@@ -34,8 +34,8 @@ defaults:
     workers: 2
     max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
-    # Each worker steps its 10 episodes side by side, one batched inference for all of them
-    # (bench/eval_lockstep.py; rendering, not inference, is most of a CPU evaluation step).
+    # Each worker steps its 10 episodes side by side, one batched inference for all of them, each
+    # episode's noise from its own seed (as the cpu budget; bench/run_speed.py).
     batch: 10
     # One evaluation is too few for the protocol's top-5 (it needs >= 10): its success rate.
     top_k: 1
