@@ -60,8 +60,9 @@ def test_eval_settings_added_later_keep_earlier_records_hashes_at_their_default(
     import dataclasses
 
     probed = resolve("cpu", "metaworld", "dp")
-    assert probed.eval.batch == 10 and not probed.eval.overlap  # the cpu budget's lockstep (issue 34)
-    config = dataclasses.replace(probed, vision_probe=None, eval=dataclasses.replace(probed.eval, batch=1))
+    assert probed.eval.batch == 10 and probed.eval.overlap  # the cpu budget's speed levers (issue 34)
+    config = dataclasses.replace(probed, vision_probe=None, eval=dataclasses.replace(probed.eval, batch=1,
+                                                                                       overlap=False))
     assert "batch" not in config.to_dict()["eval"] and "overlap" not in config.to_dict()["eval"]
     assert config.hash() == "3fab49017dea252c"  # results/runs/metaworld/button-press-topdown/dp/cpu/seed_0
     assert probed.hash() != config.hash() and probed.to_dict()["vision_probe"]["demo_seed"] == 9999

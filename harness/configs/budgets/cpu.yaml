@@ -29,9 +29,11 @@ defaults:
     max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
     # Each worker steps its 10 episodes side by side, one batched inference for all of them, each
-    # episode's noise from its own seed: 1.49x faster evaluations of H3DP, the same outcome and length
-    # in 60 of 60 episodes (bench/run_speed.py; docs/design-choices.md, "Run speed").
+    # episode's noise from its own seed; training goes on while the workers evaluate a snapshot. Together,
+    # 10-epoch runs 1.19x (H3DP) and 1.65x (DP) faster, every episode the same outcome and length
+    # (bench/run_speed.py, results/bench/run_speed.md; docs/design-choices.md, "Run speed").
     batch: 10
+    overlap: true
   # Vision reliance (harness.evaluate.vision): the loss on 256 held-out windows of 5 demos from demo
   # seed 9999 with true and with shuffled visual input, at epoch 0, with every evaluation and at the end.
   vision_probe: {demos: 5, windows: 256, shuffles: 3, every_epochs: 5, batch_size: 64}

@@ -11,6 +11,9 @@ defaults:
     eval_every_epochs: 50
     checkpoint_every_epochs: 5
   vision_probe: {every_epochs: 10}
+  # CARP's two phases, each 10x the cpu budget's.
+  policy_train:
+    carp: {phases: [{name: tokenizer, epochs: 100}, {name: policy, epochs: 500}]}
 suites:
   maniskill:
     train: {epochs: 400, eval_every_epochs: 40, checkpoint_every_epochs: 4}

@@ -35,8 +35,10 @@ defaults:
     max_episode_steps: null  # the suite's protocol cap (Meta-World: 200)
     videos: 1
     # Each worker steps its 10 episodes side by side, one batched inference for all of them, each
-    # episode's noise from its own seed (as the cpu budget; bench/run_speed.py).
+    # episode's noise from its own seed, and the untrained evaluation runs beside the first epochs
+    # (as the cpu budget; bench/run_speed.py).
     batch: 10
+    overlap: true
     # One evaluation is too few for the protocol's top-5 (it needs >= 10): its success rate.
     top_k: 1
   # Vision reliance on held-out windows (harness.evaluate.vision): does each policy use its images?
