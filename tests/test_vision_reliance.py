@@ -147,18 +147,20 @@ def test_the_shortcut_levers_are_options_of_every_image_method(tmp_path):
 def test_a_report_of_the_blind_control_alone_shows_it_as_a_method(tmp_path, capsys):
     """The blind control is a control, not an ablation: a report of its runs alone has it in the
     summary (it used to find no method and fail), with its reliance of exactly 0 in the vision table."""
-    import shutil
     from pathlib import Path
+
+    from helpers import copy_run_as_current_code
 
     from harness.cli import main
 
-    committed = (Path(__file__).resolve().parent.parent / "results" / "first_command" / "with_blind_control" / "smoke"
-                 / "button-press-topdown" / "dp-blind")
-    shutil.copytree(committed, tmp_path / "runs" / "smoke" / "button-press-topdown" / "dp-blind")
+    committed = (Path(__file__).resolve().parent.parent / "results" / "first_command" / "alone_fresh_data" / "smoke"
+                 / "button-press-topdown" / "dp-blind" / "quick" / "seed_0")
+    copy_run_as_current_code(committed, tmp_path / "runs" / "smoke" / "button-press-topdown" / "dp-blind" / "quick"
+                             / "seed_0")
     assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--table",
                  "summary,per_task"]) == 0
     summary = (tmp_path / "out" / "summary.md").read_text()
-    assert "| DP (blind: proprioception only) [ours, quick] | 35.0 |" in summary, summary
-    assert "| DP (blind: proprioception only) [ours, quick] | +0.000 (n=1) | 35.0 |" in (
+    assert "| DP (blind: proprioception only) [ours, quick] | 40.0 |" in summary, summary
+    assert "| DP (blind: proprioception only) [ours, quick] | +0.000 (n=1) | 40.0 |" in (
         tmp_path / "out" / "vision_smoke.md").read_text()
     capsys.readouterr()
