@@ -36,7 +36,7 @@ from harness import registry
 from harness.atomic import write_text_atomic
 from harness.jobs.plan import run_config
 from harness.jobs.runner import run_one
-from harness.runs import EpochRow, Evaluation, load_finished, read_jsonl
+from harness.runs import Evaluation, load_finished
 
 LEVERS = {"today": {"batch": 1, "overlap": False}, "lockstep": {"batch": 10, "overlap": False},
           "overlap": {"batch": 1, "overlap": True}, "both": {"batch": 10, "overlap": True}}
@@ -94,8 +94,7 @@ def main() -> None:
             wall = time.perf_counter() - started
             finished = load_finished(out / args.suite / args.task / policy / args.budget / "seed_0")
             evaluated = finished.run_dir.evaluations()
-            log = finished.run_dir.train_log
-            epochs = sum(EpochRow.from_json(row, str(log)).seconds for row in read_jsonl(log))
+            epochs = sum(row.seconds for row in finished.run_dir.epochs())
             evaluations = sum(row.result.seconds for row in evaluated)
             weights = torch.load(finished.run_dir.weights, weights_only=True)
             if reference is None:

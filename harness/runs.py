@@ -358,6 +358,11 @@ class RunDir:
         return [Evaluation.from_json(row, f"{self.eval_log}: line {i + 1}")
                 for i, row in enumerate(read_jsonl(self.eval_log))]
 
+    def epochs(self) -> list[EpochRow]:
+        """The training epochs so far (train.jsonl; empty before the first)."""
+        return [EpochRow.from_json(row, f"{self.train_log}: line {i + 1}")
+                for i, row in enumerate(read_jsonl(self.train_log))]
+
     def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
         return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"
 

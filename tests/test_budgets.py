@@ -71,16 +71,19 @@ def test_eval_settings_added_later_keep_earlier_records_hashes_at_their_default(
     assert resolve("quick", "smoke", "dp").eval.batch == 10
 
 
+def assert_budget_refused(path, text: str, match: str) -> None:
+    """A budget file of `text` at `path` is one HarnessError matching `match` when resolved."""
+    path.write_text(text)
+    with pytest.raises(HarnessError, match=match):
+        resolve(str(path), "metaworld", "dp")
+
+
 def test_bad_budgets(tmp_path):
     with pytest.raises(HarnessError, match="unknown budget"):
         resolve("nope", "metaworld", "dp")
     bad = tmp_path / "b.yaml"
-    bad.write_text("name: b\ndefaults: {demos: 3}\n")
-    with pytest.raises(HarnessError, match="missing section|missing key"):
-        resolve(str(bad), "metaworld", "dp")
-    bad.write_text("name: b\ndefaults: [\n")
-    with pytest.raises(HarnessError, match="invalid YAML"):
-        resolve(str(bad), "metaworld", "dp")
+    assert_budget_refused(bad, "name: b\ndefaults: {demos: 3}\n", "missing section|missing key")
+    assert_budget_refused(bad, "name: b\ndefaults: [\n", "invalid YAML")
     with pytest.raises(HarnessError, match="does not exist"):
         resolve(str(tmp_path / "missing.yaml"), "metaworld", "dp")
 
@@ -103,6 +106,4 @@ def test_a_budget_extends_another_key_by_key(tmp_path):
     base.write_text("name: base\nextends: child.yaml\n")
     with pytest.raises(HarnessError, match="extends it back"):
         resolve(str(child), "metaworld", "dp")
-    child.write_text("name: child\nextends: [cpu]\n")
-    with pytest.raises(HarnessError, match="extends should name a budget"):
-        resolve(str(child), "metaworld", "dp")
+    assert_budget_refused(child, "name: child\nextends: [cpu]\n", "extends should name a budget")
