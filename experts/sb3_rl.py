@@ -46,6 +46,7 @@ from harness import provenance, seeding
 from harness.atomic import json_writer, write_atomic_together
 from harness.errors import HarnessError
 from harness.locks import Lock
+from harness.schema import check_keys, from_mapping
 from harness.suites.rollout import run_episode
 
 RL_PACKAGES = ("stable-baselines3", "sb3-contrib", "gymnasium")
@@ -62,9 +63,9 @@ HYPERPARAMETERS: dict[str, dict[str, Any]] = {
     "ppo": {"learning_rate": 3e-4, "n_steps": 1024, "batch_size": 256, "n_epochs": 10, "gamma": 0.99,
             "gae_lambda": 0.95, "ent_coef": 0.0, "net_arch": [256, 256], "normalize": True},
     "sac": {"learning_rate": 3e-4, "buffer_size": 1_000_000, "batch_size": 256, "gamma": 0.99, "tau": 0.005,
-            "learning_starts": 1000, "net_arch": [256, 256], "normalize": False},
+            "learning_starts": 1000, "train_freq": 1, "gradient_steps": 1, "net_arch": [256, 256], "normalize": False},
     "tqc": {"learning_rate": 3e-4, "buffer_size": 1_000_000, "batch_size": 256, "gamma": 0.99, "tau": 0.005,
-            "learning_starts": 1000, "net_arch": [256, 256], "normalize": False},
+            "learning_starts": 1000, "train_freq": 1, "gradient_steps": 1, "net_arch": [256, 256], "normalize": False},
 }
 
 
@@ -136,6 +137,7 @@ VALID_RANGES: dict[str, tuple[str, Any]] = {
     "ent_coef": ("at least 0", lambda v: v >= 0), "n_steps": ("at least 2", lambda v: v >= 2),
     "batch_size": ("at least 2", lambda v: v >= 2), "n_epochs": ("at least 1", lambda v: v >= 1),
     "buffer_size": ("at least 1", lambda v: v >= 1), "learning_starts": ("at least 0", lambda v: v >= 0),
+    "train_freq": ("at least 1", lambda v: v >= 1), "gradient_steps": ("at least 1", lambda v: v >= 1),
 }
 
 
@@ -174,6 +176,66 @@ def _as_type_of(key: str, value: Any, default: Any) -> Any:
                                f"got {value!r}")
         return value
     return value
+
+
+@dataclass(frozen=True)
+class SuccessPoint:
+    """One measurement of a training: the agent after `steps` environment steps."""
+
+    steps: int
+    success: float  # over the selection layouts
+    train_return: float | None = None  # the mean return of its last training episodes (absent in old records)
+
+
+@dataclass(frozen=True)
+class ExpertRecord:
+    """expert.json: what an RL expert is, how it was trained and selected, and the sha256 of each file it
+    is loaded from. Written with each new best agent (`finished` once training ends)."""
+
+    suite: str
+    task: str
+    algorithm: str
+    config: dict[str, Any]  # RLTrainingConfig's fields
+    hyperparameters: dict[str, Any]  # resolved: the defaults with the overrides
+    steps: int
+    finished: bool
+    training_seeds: str
+    evaluation_seeds: str
+    success_curve: tuple[SuccessPoint, ...]
+    success: float  # the best point's: the expert's measured success, which collection plans its attempts by
+    expert_steps: int  # the expert is the agent of the first measurement at the best success
+    train_seconds: float
+    simulator_versions: dict[str, Any]
+    simulator_options: dict[str, Any]
+    provenance: dict[str, Any]
+    rl_packages: dict[str, Any]
+    reproduce: str
+    files: dict[str, str]  # file name -> sha256, checked before the file is opened
+
+    @property
+    def loaded_from(self) -> list[str]:
+        """The files an expert is loaded from, beside its record."""
+        return ["expert.zip"] + (["expert_normalize.npz"] if self.hyperparameters.get("normalize") else [])
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def read(cls, path: Path) -> ExpertRecord:
+        """The record at `path`, or one HarnessError saying why it is not one."""
+        try:
+            values = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise HarnessError(f"the RL expert's record {path} is unreadable ({exc})") from exc
+        where = f"the RL expert's record {path}"
+        check_keys(cls, values, where)
+        points = values["success_curve"]
+        if not isinstance(points, list) or not points:
+            raise HarnessError(f"{where}: success_curve should be a non-empty list")
+        curve = tuple(from_mapping(SuccessPoint, point, f"{where}, success_curve") for point in points)
+        if not 0.0 <= values["success"] <= 1.0:
+            raise HarnessError(f"{where}: success should be in [0, 1], got {values['success']!r}")
+        return cls(**{**values, "success_curve": curve})
 
 
 def _state_env(suite, task: str, seed: int, env_index: int, first_episode: int):
@@ -384,7 +446,7 @@ def _check_folder(folder: ExpertFolder, config: RLTrainingConfig, identity: dict
 
 
 def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, *, restart: bool = False,
-                 progress: bool = True) -> dict[str, Any]:
+                 progress: bool = True) -> ExpertRecord:
     """Train (or resume) an RL expert; returns its expert.json record."""
     suite.check_task(config.task)
     _algorithm_class(config.algo)  # installed, or one error before anything is built
@@ -402,7 +464,7 @@ def train_expert(suite, config: RLTrainingConfig, out_root: Path | None = None, 
 
 
 def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identity: dict[str, Any], restart: bool,
-                  progress: bool) -> dict[str, Any]:
+                  progress: bool) -> ExpertRecord:
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
@@ -441,21 +503,18 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
     eval_env = suite.make_env(config.task, render=False)
     segment_started = [time.perf_counter()]
 
-    def record_of(finished: bool) -> dict[str, Any]:
+    def record_of(finished: bool) -> ExpertRecord:
         best = next(point for point in state["curve"] if point["success"] == state["best_success"])
-        return {
-            "suite": suite.name, "task": config.task, "algorithm": config.algo, "config": dataclasses.asdict(config),
-            "hyperparameters": config.resolved_hyperparameters(), "steps": state["steps_done"], "finished": finished,
-            "training_seeds": "seeding.rl_training_episode_seed(seed, env, i): env i's own block of layouts",
-            "evaluation_seeds": f"seeding.rl_selection_episode_seed(seed, i), i < {config.eval_episodes}",
-            "success_curve": state["curve"], "success": state["best_success"],
-            "expert_steps": best["steps"],  # the expert is the agent of the first measurement at the best success
-            "train_seconds": state["seconds"] + time.perf_counter() - segment_started[0],
-            "simulator_versions": suite.versions(), "simulator_options": suite.config.simulator_options,
-            "provenance": provenance.environment(), "rl_packages": provenance.package_versions(RL_PACKAGES),
-            "reproduce": config.command_line(),
-            "files": state["expert_files"],  # sha256 of expert.zip (and its statistics), checked before loading
-        }
+        return ExpertRecord(
+            suite=suite.name, task=config.task, algorithm=config.algo, config=dataclasses.asdict(config),
+            hyperparameters=config.resolved_hyperparameters(), steps=state["steps_done"], finished=finished,
+            training_seeds="seeding.rl_training_episode_seed(seed, env, i): env i's own block of layouts",
+            evaluation_seeds=f"seeding.rl_selection_episode_seed(seed, i), i < {config.eval_episodes}",
+            success_curve=tuple(SuccessPoint(**point) for point in state["curve"]), success=state["best_success"],
+            expert_steps=best["steps"], train_seconds=state["seconds"] + time.perf_counter() - segment_started[0],
+            simulator_versions=suite.versions(), simulator_options=suite.config.simulator_options,
+            provenance=provenance.environment(), rl_packages=provenance.package_versions(RL_PACKAGES),
+            reproduce=config.command_line(), files=state["expert_files"])
 
     def agent_files(agent, agent_path: Path, statistics_path: Path, hashes: dict[str, str]) -> dict[Path, Any]:
         """Writers of an agent and its statistics, each adding its file's sha256 to `hashes`."""
@@ -478,7 +537,7 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
             # The record is written last, once the files before it have their hashes.
             state["expert_files"] = {}
             write_atomic_together({**agent_files(agent, folder.agent, folder.statistics, state["expert_files"]),
-                                   folder.record: lambda tmp: json_writer(record_of(finished=False))(tmp)})
+                                   folder.record: lambda tmp: json_writer(record_of(finished=False).to_json())(tmp)})
         checkpoint_files: dict[str, str] = {}
         files = agent_files(model, folder.checkpoint, folder.checkpoint_statistics, checkpoint_files)
         if config.algo not in ON_POLICY:
@@ -517,7 +576,8 @@ def _train_locked(suite, config: RLTrainingConfig, folder: ExpertFolder, identit
         env.close()
         eval_env.close()
     record = record_of(finished=True)
-    write_atomic_together({folder.record: json_writer(record), folder.curve: lambda tmp: _plot_curve(record, tmp)})
+    write_atomic_together({folder.record: json_writer(record.to_json()),
+                           folder.curve: lambda tmp: _plot_curve(record, tmp)})
     return record
 
 
@@ -529,21 +589,20 @@ def _hashing(write, name: str, hashes: dict[str, str]):
     return hashed
 
 
-def _plot_curve(record: dict[str, Any], path: Path) -> None:
+def _plot_curve(record: ExpertRecord, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    steps = [point["steps"] for point in record["success_curve"]]
-    success = [100 * point["success"] for point in record["success_curve"]]
+    steps = [point.steps for point in record.success_curve]
+    success = [100 * point.success for point in record.success_curve]
     figure, axis = plt.subplots(figsize=(5.6, 3.2))
     axis.plot(steps, success, marker="o", label="success (layouts it never trained on)")
     axis.set(xlabel="environment steps", ylabel="success (%)", ylim=(-2, 102),
-             title=f"{record['algorithm'].upper()} expert, {record['suite']} {record['task']}")
+             title=f"{record.algorithm.upper()} expert, {record.suite} {record.task}")
     axis.grid(alpha=0.3)
-    returns = [(point["steps"], point["train_return"]) for point in record["success_curve"]
-               if point.get("train_return") is not None]
+    returns = [(point.steps, point.train_return) for point in record.success_curve if point.train_return is not None]
     if returns:  # curves recorded before returns were logged have none
         twin = axis.twinx()
         twin.plot([steps for steps, _ in returns], [value for _, value in returns], color="tab:orange",
@@ -567,11 +626,10 @@ class RLExpert:
         directory = experts_root() / cls.suite_name / task
         if (directory / "expert.json").exists():
             try:
-                record = json.loads((directory / "expert.json").read_text())
-            except (OSError, ValueError) as exc:
-                return f"the RL expert's record {directory / 'expert.json'} is unreadable ({exc})"
-            needed = cls.files(record)
-            missing = [name for name in needed if not (directory / name).exists()]
+                record = ExpertRecord.read(directory / "expert.json")
+            except HarnessError as exc:
+                return str(exc)
+            missing = [name for name in record.loaded_from if not (directory / name).exists()]
             if missing:
                 pickled = (" (its expert_normalize.pkl, a pickle of an older harness, can run code when loaded "
                            "and is not read: retrain it with --restart)"
@@ -583,27 +641,26 @@ class RLExpert:
                 f"`harness expert train --suite {cls.suite_name} --task {task} --algo ppo --steps N` "
                 "(or set HARNESS_EXPERTS)")
 
-    @staticmethod
-    def files(record: dict[str, Any]) -> list[str]:
-        """The files an expert is loaded from, beside its record."""
-        normalize = isinstance(record, dict) and (record.get("hyperparameters") or {}).get("normalize")
-        return ["expert.zip"] + (["expert_normalize.npz"] if normalize else [])
-
     def __init__(self, task: str):
         reason = self.unavailable(task)
         if reason:
             raise HarnessError(reason)
         directory = experts_root() / self.suite_name / task
-        self.record = json.loads((directory / "expert.json").read_text())
-        check_hashes(directory, self.record.get("files"), self.files(self.record), directory / "expert.json",
-                     f"retrain it: {self.record.get('reproduce', 'harness expert train')} --restart")
+        self.record = ExpertRecord.read(directory / "expert.json")
+        check_hashes(directory, self.record.files, self.record.loaded_from, directory / "expert.json",
+                     f"retrain it: {self.record.reproduce} --restart")
         self._transform = _observation_transform(None)
-        if "expert_normalize.npz" in self.files(self.record):
+        if "expert_normalize.npz" in self.record.loaded_from:
             self._transform = normalized_by(read_statistics(directory / "expert_normalize.npz"))
         try:
-            self._model = _algorithm_class(self.record["algorithm"]).load(directory / "expert.zip", device="cpu")
+            self._model = _algorithm_class(self.record.algorithm).load(directory / "expert.zip", device="cpu")
         except Exception as exc:  # a file its recorded sha256 matches yet stable-baselines3 refuses
             raise HarnessError(f"{directory / 'expert.zip'} cannot be loaded ({exc.__class__.__name__})") from exc
+
+    @property
+    def measured_success(self) -> float:
+        """The success it was selected with (collection plans its attempts by it)."""
+        return self.record.success
 
     def reset(self, seed: int | None = None) -> None:  # seed: unused, the expert reacts to observations
         """The agent's policy is a function of the current state."""
@@ -614,7 +671,7 @@ class RLExpert:
     @classmethod
     def train(cls, suite, task: str, algo: str, steps: int, *, seed: int, n_envs: int, eval_every: int,
               eval_episodes: int, hyperparameters: dict[str, Any], out: Path | None, restart: bool,
-              progress: bool) -> dict[str, Any]:
+              progress: bool) -> ExpertRecord:
         """`harness expert train`, which reaches this expert through the registry (`<suite>-rl`): trains
         it on the task and returns its expert.json record."""
         config = RLTrainingConfig(suite.name, task, algo, steps, seed=seed, n_envs=n_envs, eval_every=eval_every,

@@ -199,10 +199,9 @@ def cmd_expert_train(args: argparse.Namespace) -> int:
     record = train(suite, args.task, args.algo, args.steps, seed=args.seed, n_envs=args.envs,
                    eval_every=args.eval_every, eval_episodes=args.eval_episodes, hyperparameters=dict(args.hp),
                    out=Path(args.out) if args.out else None, restart=args.restart, progress=not args.quiet)
-    print(f"expert {record['algorithm']} on {suite.name}/{args.task}: best success "
-          f"{100 * record['success']:.1f}% over {args.eval_episodes} selection episodes (the agent of step "
-          f"{record['expert_steps']}) after {record['steps']} steps "
-          f"({record['train_seconds'] / 60:.1f} min)")
+    print(f"expert {record.algorithm} on {suite.name}/{args.task}: best success "
+          f"{100 * record.success:.1f}% over {args.eval_episodes} selection episodes (the agent of step "
+          f"{record.expert_steps}) after {record.steps} steps ({record.train_seconds / 60:.1f} min)")
     return 0
 
 

@@ -117,7 +117,7 @@ def test_installed_reward_differs_only_in_the_approach_sign(task):
 
 @pytest.mark.slow  # trains, resumes and collects with an RL expert
 def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, monkeypatch, capsys):
-    from experts.sb3_rl import RLTrainingConfig, normalized_by, read_statistics, train_expert
+    from experts.sb3_rl import ExpertRecord, RLTrainingConfig, normalized_by, read_statistics, train_expert
     from harness import registry
     from harness.cli import main
     from harness.data.collect import expert_success, make_expert
@@ -127,20 +127,22 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     record = train_expert(suite, config, tmp_path, progress=False)
     folder = tmp_path / "adroit" / "door"
     # The record says which reward it learnt from, and its command reproduces the overrides too.
-    assert record["simulator_options"] == {"dense_reward": "original"}
-    assert record["reproduce"].endswith("--eval-episodes 2 --hp batch_size=128 --hp n_epochs=1 --hp n_steps=512")
-    assert [point["steps"] for point in record["success_curve"]] == [512, 1024]
-    assert record["steps"] == 1024 and record["algorithm"] == "ppo"
-    best = max(record["success_curve"], key=lambda point: point["success"])
-    assert record["expert_steps"] == best["steps"] and record["success"] == best["success"]
+    assert record.simulator_options == {"dense_reward": "original"}
+    assert record.reproduce.endswith("--eval-episodes 2 --hp batch_size=128 --hp n_epochs=1 --hp n_steps=512")
+    assert [point.steps for point in record.success_curve] == [512, 1024]
+    assert record.steps == 1024 and record.algorithm == "ppo"
+    best = max(record.success_curve, key=lambda point: point.success)
+    assert record.expert_steps == best.steps and record.success == best.success
     # Each point also has the mean return of the training episodes so far (200-step episodes).
-    assert all(isinstance(point["train_return"], float) for point in record["success_curve"])
-    assert record["hyperparameters"]["n_steps"] == 512 and "code_sha" in record["provenance"]
+    assert all(isinstance(point.train_return, float) for point in record.success_curve)
+    assert record.hyperparameters["n_steps"] == 512 and "code_sha" in record.provenance
+    # The file is the record: read back, it is the same typed record.
+    assert ExpertRecord.read(folder / "expert.json") == record
     assert (folder / "learning_curve.png").stat().st_size > 0 and (folder / "expert.zip").exists()
     # Resumable: a larger step target continues from the checkpoint, another config is refused.
     longer = train_expert(suite, RLTrainingConfig(**{**config.__dict__, "steps": 1536}), tmp_path)
-    assert "resumed" in capsys.readouterr().out and longer["steps"] == 1536
-    assert [point["steps"] for point in longer["success_curve"]] == [512, 1024, 1536]
+    assert "resumed" in capsys.readouterr().out and longer.steps == 1536
+    assert [point.steps for point in longer.success_curve] == [512, 1024, 1536]
     # PPO learns on normalised observations; the statistics resume with the agent (they count every
     # training step of both segments, plus a reset at the start of each).
     assert 1536 <= read_statistics(folder / "checkpoint_normalize.npz")["obs_rms_count"] < 1536 + 5
@@ -153,9 +155,9 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     # the first 1,024 steps (a reset, then 5 more), then a reset and 2 more in the next 512.
     state = json.loads((folder / "checkpoint.json").read_text())["state"]
     assert state["episodes_started"] == [9]
-    assert longer["finished"] and "stable-baselines3" in longer["rl_packages"]
+    assert longer.finished and "stable-baselines3" in longer.rl_packages
     # The expert's record is rewritten with each new best agent, so the two always describe one agent.
-    assert longer["success"] == max(point["success"] for point in longer["success_curve"])
+    assert longer.success == max(point.success for point in longer.success_curve)
     # The registered expert loads it and acts; collection measures it like a scripted one.
     monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path))
     name, expert = make_expert(suite, "adroit-rl", "door")
@@ -172,6 +174,15 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     stats = expert_success(suite, "door", attempts=2, seed=0, expert_name="adroit-rl")
     assert stats.attempts == 2
     assert json.loads((folder / "expert.json").read_text())["steps"] == 1536
+    # Collection plans its attempts by the expert's measured success: this 1,536-step agent opens no door
+    # on its selection layouts, so collecting with it is refused before any simulator work.
+    assert longer.success == 0.0 and expert.measured_success == 0.0
+    assert main(["collect", "--suite", "adroit", "--task", "door", "--episodes", "1", "--expert", "adroit-rl",
+                 "--out", str(tmp_path / "refused.zarr")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: expert 'adroit-rl' on door: the expert's measured success is 0%: it cannot collect "
+                   "demonstrations"]
+    assert not (tmp_path / "refused.zarr").exists()
     assert registry.get("experts", "adroit-rl").suites == ("adroit",)
     # An expert missing the statistics it acts through is refused by name, not a traceback.
     (folder / "expert_normalize.npz").unlink()
@@ -182,6 +193,30 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
                  "--out", str(tmp_path / "demos.zarr")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no trained RL expert for adroit/hammer" in err[0] and "harness expert train" in err[0]
+
+
+@pytest.mark.parametrize("algo", ["sac", "tqc"])
+def test_off_policy_experts_resume_with_their_replay_buffer(suite, algo, tmp_path):
+    """SAC and TQC (the algorithms tried for Pen) train, checkpoint their replay buffer with its sha256,
+    and resume with every transition so far; a replaced buffer is refused before anything loads."""
+    from experts.sb3_rl import ALGORITHMS, ExpertRecord, RLTrainingConfig, train_expert
+
+    config = RLTrainingConfig("adroit", "pen", algo, steps=300, eval_every=200, eval_episodes=1,
+                              hyperparameters={"learning_starts": 100, "buffer_size": 2000, "batch_size": 32,
+                                               "net_arch": [32, 32]})
+    record = train_expert(suite, config, tmp_path, progress=False)
+    folder = tmp_path / "adroit" / "pen"
+    assert record.algorithm == algo and [point.steps for point in record.success_curve] == [200, 300]
+    assert record.loaded_from == ["expert.zip"] and ExpertRecord.read(folder / "expert.json") == record
+    longer = train_expert(suite, RLTrainingConfig(**{**config.__dict__, "steps": 500}), tmp_path, progress=False)
+    assert [point.steps for point in longer.success_curve] == [200, 300, 400, 500]
+    module, name = ALGORITHMS[algo]
+    agent = getattr(__import__(module, fromlist=[name]), name).load(folder / "checkpoint.zip", device="cpu")
+    agent.load_replay_buffer(folder / "replay_buffer.pkl")
+    assert agent.replay_buffer.size() == 500 and agent.num_timesteps == 500
+    (folder / "replay_buffer.pkl").write_bytes(b"another buffer")
+    with pytest.raises(Exception, match="replay_buffer.pkl is not the file checkpoint.json records"):
+        train_expert(suite, RLTrainingConfig(**{**config.__dict__, "steps": 700}), tmp_path, progress=False)
 
 
 def test_hyperparameter_overrides_take_their_defaults_types():
@@ -232,7 +267,7 @@ def test_an_expert_folder_is_checked_before_training(suite, tmp_path):
         train_expert(suite, config, tmp_path, progress=False, restart=True)
     lock.release()
     record = train_expert(suite, config, tmp_path, progress=False, restart=True)
-    assert record["algorithm"] == "ppo" and not (folder / "replay_buffer.pkl").exists()
+    assert record.algorithm == "ppo" and not (folder / "replay_buffer.pkl").exists()
     (tmp_path / "a_file").write_text("")
     with pytest.raises(Exception, match="is a file, not a folder"):
         train_expert(suite, config, tmp_path / "a_file", progress=False)
@@ -241,11 +276,7 @@ def test_an_expert_folder_is_checked_before_training(suite, tmp_path):
 def test_dry_run_knows_the_length_of_demos_that_run_to_the_cap(tmp_path, monkeypatch, capsys):
     from harness.cli import main
 
-    expert = tmp_path / "experts" / "adroit" / "door"
-    expert.mkdir(parents=True)
-    (expert / "expert.json").write_text("{}")  # the dry run only asks whether an expert's files exist
-    (expert / "expert.zip").write_bytes(b"")
-    monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path / "experts"))
+    monkeypatch.delenv("HARNESS_EXPERTS", raising=False)  # the shipped Door expert
     assert main(["run", "--suite", "adroit", "--tasks", "door", "--policies", "dp", "--budget", "cpu", "--dry-run",
                  "--out", str(tmp_path / "runs"), "--data", str(tmp_path / "data")]) == 0
     out = capsys.readouterr().out

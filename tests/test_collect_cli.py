@@ -166,3 +166,18 @@ def test_doctor_renders_here(capsys):
         assert "suite adroit    ok   door: rendered [64, 64, 3] RGB-D" in out
     if importlib.util.find_spec("mani_skill"):  # through Vulkan, not GL
         assert "suite maniskill ok   PickCube: rendered [64, 64, 3] RGB-D" in out
+
+
+@pytest.mark.parametrize("success", [0.08, 0.32, 0.5, 0.875])
+def test_attempts_allowed_fall_short_less_than_once_in_a_thousand(success):
+    """A collection gives up after the attempts an expert of its measured success needs: at that count it
+    falls short of the demos asked for at most 1e-3 of the time (here counted on 200,000 binomial draws)."""
+    from harness.data.collect import ATTEMPTS_PER_DEMO, SHORTFALL_PROBABILITY, attempts_allowed
+
+    attempts = attempts_allowed(30, success)
+    assert attempts >= ATTEMPTS_PER_DEMO * 30
+    shortfalls = np.random.default_rng(0).binomial(attempts, success, 200_000) < 30
+    assert shortfalls.mean() < 2 * SHORTFALL_PROBABILITY
+    if attempts > ATTEMPTS_PER_DEMO * 30:  # and not many more than needed: 20% fewer fall short over ten times as often
+        assert (np.random.default_rng(1).binomial(int(0.8 * attempts), success, 200_000) < 30).mean() > 0.01
+    assert attempts_allowed(30, None) == attempts_allowed(30, 1.0) == ATTEMPTS_PER_DEMO * 30

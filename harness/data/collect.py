@@ -3,6 +3,7 @@ expert's success rate over every attempt (the common protocol of DP3 and H3DP)."
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -77,6 +78,36 @@ def make_expert(suite: Suite, expert_name: str | None, task: str):
     return name, expert_cls(task, **extra)
 
 
+# Collection gives up only when an expert of the measured success would have fallen this short of the
+# demos asked for less often than once in a thousand collections.
+SHORTFALL_PROBABILITY = 1e-3
+# An expert without a measured success (scripted, motion-planned) gets this many attempts per demo.
+ATTEMPTS_PER_DEMO = 4
+
+
+def attempts_allowed(episodes: int, success: float | None) -> int:
+    """The attempts a collection of `episodes` demos may make: at least ATTEMPTS_PER_DEMO per demo, and
+    for an expert of measured `success` the smallest n with P(Binomial(n, success) < episodes) below
+    SHORTFALL_PROBABILITY (30 demos: 614 attempts for an 8% expert, 145 for 32%, the floor of 120 from 70% up)."""
+    floor = ATTEMPTS_PER_DEMO * episodes
+    if success is None or success >= 1.0:
+        return floor
+    if success <= 0.0:
+        raise HarnessError("the expert's measured success is 0%: it cannot collect demonstrations")
+    n = max(episodes, math.floor(episodes / success))
+    while _fewer_than(episodes, n, success) >= SHORTFALL_PROBABILITY:
+        n += max(1, n // 100)
+    return max(floor, n)
+
+
+def _fewer_than(k: int, n: int, p: float) -> float:
+    """P(Binomial(n, p) < k), summed in log space (n reaches thousands for a weak expert)."""
+    log_p, log_q = math.log(p), math.log1p(-p)
+    terms = (math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) + i * log_p + (n - i) * log_q
+             for i in range(k))
+    return sum(math.exp(term) for term in terms)
+
+
 def _close(expert) -> None:
     """Experts that hold simulators of their own (a motion planner's twin env) free them here."""
     close = getattr(expert, "close", None)
@@ -92,7 +123,13 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
         raise HarnessError(f"--episodes must be at least 1, got {episodes}")
     check_output_dir(out, overwrite)  # fail before any simulator work
     name, expert = make_expert(suite, expert_name, task)
-    max_attempts = max_attempts or 4 * episodes
+    # An RL expert carries the success it was selected with; scripted experts measure none.
+    measured = getattr(expert, "measured_success", None)
+    try:
+        max_attempts = max_attempts or attempts_allowed(episodes, measured)
+    except HarnessError as exc:
+        _close(expert)
+        raise HarnessError(f"expert {name!r} on {task}: {exc}") from exc
     started = time.perf_counter()
     image_size = tuple(image_size or native_image_size(suite.name))
     env = suite.make_env(task, image_size=image_size, camera=camera)
@@ -105,8 +142,9 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
                 tqdm(total=episodes, desc=f"collect {task}", unit="demo", disable=not progress) as bar:
             while writer.n_episodes < episodes:
                 if stats.attempts >= max_attempts:
+                    expected = "" if measured is None else f" (its measured {100 * measured:.1f}% allowed them)"
                     raise HarnessError(f"expert {name!r} succeeded in only {stats.successes}/{stats.attempts} "
-                                       f"attempts on {task}; fewer than the {episodes} demos asked for")
+                                       f"attempts on {task}{expected}; fewer than the {episodes} demos asked for")
                 episode_seed = seeding.demo_episode_seed(seed, stats.attempts)
                 expert.reset(seed=episode_seed)
                 episode = run_episode(env, expert.act, episode_seed, record=env.observation_keys)
