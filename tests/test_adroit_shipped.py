@@ -1,0 +1,77 @@
+"""The Adroit experts the repository ships (experts/trained/adroit/<task>/): each loads after its files'
+sha256 check, collects demonstrations that succeed, and `harness run --suite adroit --budget smoke` runs
+end to end on them with no HARNESS_EXPERTS, as on a fresh clone."""
+
+import pytest
+
+pytestmark = [pytest.mark.sim, pytest.mark.slow]
+
+pytest.importorskip("gymnasium_robotics")
+pytest.importorskip("stable_baselines3")
+
+# The paper's Adroit tasks: each has a shipped expert.
+SHIPPED = ("door", "hammer", "pen")
+
+
+@pytest.fixture(autouse=True)
+def shipped_experts(monkeypatch):
+    monkeypatch.delenv("HARNESS_EXPERTS", raising=False)
+
+
+@pytest.fixture(scope="module")
+def suite():
+    from harness import registry
+
+    return registry.get("suites", "adroit")()
+
+
+@pytest.mark.parametrize("task", SHIPPED)
+def test_a_shipped_expert_collects_successful_demos(suite, task, tmp_path):
+    from experts.sb3_rl import ExpertRecord, experts_root
+    from harness.data.collect import attempts_allowed, collect
+    from harness.data.demo_store import DemoDataset
+
+    folder = experts_root() / "adroit" / task
+    record = ExpertRecord.read(folder / "expert.json")
+    assert record.finished and record.suite == "adroit" and record.task == task
+    # Small enough to ship, and only the expert: a training's checkpoint and replay buffer stay behind.
+    assert sorted(path.name for path in folder.iterdir()) == sorted([*record.loaded_from, "expert.json",
+                                                                     "learning_curve.png"])
+    assert all(path.stat().st_size < 5_000_000 for path in folder.iterdir())
+    result = collect(suite, task, episodes=2, seed=0, out=tmp_path / "demos.zarr", image_size=(84, 84),
+                     progress=False)
+    assert result.stats.successes == 2 and result.stats.attempts <= attempts_allowed(2, record.success)
+    demos = DemoDataset(tmp_path / "demos.zarr")
+    assert demos.n_episodes == 2 and demos.attrs["expert"] == "adroit-rl"
+    assert demos.attrs["expert_successes"] == 2
+
+
+def test_a_replaced_expert_file_is_refused_before_it_is_loaded(tmp_path, monkeypatch):
+    """A shipped expert copied elsewhere loads; with its agent's bytes changed, it is one clear error."""
+    import shutil
+
+    from experts.sb3_rl import experts_root
+    from harness import registry
+    from harness.errors import HarnessError
+
+    copy = tmp_path / "adroit" / "door"
+    shutil.copytree(experts_root() / "adroit" / "door", copy)
+    monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path))
+    expert_class = registry.get("experts", "adroit-rl")
+    assert expert_class("door").measured_success > 0
+    (copy / "expert.zip").write_bytes((copy / "expert.zip").read_bytes() + b"\0")
+    with pytest.raises(HarnessError, match="expert.zip is not the file expert.json records"):
+        expert_class("door")
+
+
+def test_the_adroit_suite_runs_end_to_end_on_shipped_experts(tmp_path):
+    from harness.cli import main
+    from harness.runs import read_record
+
+    assert main(["run", "--suite", "adroit", "--budget", "smoke", "--policies", "dp", "--out", str(tmp_path / "runs"),
+                 "--data", str(tmp_path / "data"), "--quiet"]) == 0
+    for task in SHIPPED:
+        record = read_record(tmp_path / "runs" / "adroit" / task / "dp" / "smoke" / "seed_0" / "run.json")
+        assert record.finished_ok, task
+        # Its demos came from the shipped expert, at the success collection measured.
+        assert record.dataset.expert_success_rate > 0, task
