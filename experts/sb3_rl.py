@@ -645,7 +645,7 @@ class RLExpert:
         reason = self.unavailable(task)
         if reason:
             raise HarnessError(reason)
-        directory = experts_root() / self.suite_name / task
+        self.directory = directory = experts_root() / self.suite_name / task
         self.record = ExpertRecord.read(directory / "expert.json")
         check_hashes(directory, self.record.files, self.record.loaded_from, directory / "expert.json",
                      f"retrain it: {self.record.reproduce} --restart")
@@ -656,6 +656,12 @@ class RLExpert:
             self._model = _algorithm_class(self.record.algorithm).load(directory / "expert.zip", device="cpu")
         except Exception as exc:  # a file its recorded sha256 matches yet stable-baselines3 refuses
             raise HarnessError(f"{directory / 'expert.zip'} cannot be loaded ({exc.__class__.__name__})") from exc
+
+    @property
+    def summary(self) -> str:
+        """For the expert table: the algorithm, the agent's steps and the size of what is shipped."""
+        size = sum((self.directory / name).stat().st_size for name in self.record.loaded_from)
+        return f"{self.record.algorithm.upper()}, {self.record.expert_steps / 1e6:.2f} M steps, {size / 1e6:.1f} MB"
 
     @property
     def measured_success(self) -> float:

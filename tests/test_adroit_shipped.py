@@ -2,6 +2,8 @@
 sha256 check, collects demonstrations that succeed, and `harness run --suite adroit --budget smoke` runs
 end to end on them with no HARNESS_EXPERTS, as on a fresh clone."""
 
+import re
+
 import pytest
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
@@ -58,7 +60,8 @@ def test_a_replaced_expert_file_is_refused_before_it_is_loaded(tmp_path, monkeyp
     shutil.copytree(experts_root() / "adroit" / "door", copy)
     monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path))
     expert_class = registry.get("experts", "adroit-rl")
-    assert expert_class("door").measured_success > 0
+    expert = expert_class("door")
+    assert expert.measured_success > 0 and re.fullmatch(r"PPO, \d\.\d\d M steps, \d\.\d MB", expert.summary)
     (copy / "expert.zip").write_bytes((copy / "expert.zip").read_bytes() + b"\0")
     with pytest.raises(HarnessError, match="expert.zip is not the file expert.json records"):
         expert_class("door")

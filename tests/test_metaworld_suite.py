@@ -93,7 +93,7 @@ def test_expert_succeeds_and_success_is_reported(metaworld_suite):
     from harness.data.collect import expert_success
 
     stats = expert_success(metaworld_suite, "reach", 3, seed=0)
-    assert stats.attempts == 3 and stats.successes >= 2
+    assert stats.attempts == 3 and stats.successes >= 2 and stats.expert == "scripted"
 
 
 def test_unknown_task_and_camera(metaworld_suite):

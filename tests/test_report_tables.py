@@ -131,3 +131,14 @@ def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure(
     row = by_label(cost_table(runs, "metaworld")).loc["DP [ours, cpu]"]
     assert row.to_dict() == {"runs": "3", "wall (h)": "0.75 (2 of 3 runs measured)", "wall per run (min)": "22.5",
                              "CPU (h)": "0.81 (1 of 3 runs measured)", "CPU per run (min)": "48.3"}
+
+
+def test_the_expert_table_names_each_expert_and_reads_csvs_written_before_it_did():
+    measured = pd.DataFrame([{"group": "adroit", "task": "door", "expert": "PPO, 1.40 M steps, 2.0 MB", "attempts": 200,
+                              "ours_%": 93.5, "seconds": 60.0}])
+    older = pd.DataFrame([{"group": "Medium", "task": "basketball", "attempts": 200, "ours_%": 99.0, "seconds": 9.0}])
+    cells, means = tables.expert_table({"adroit": measured, "metaworld": older})
+    assert list(cells.columns) == ["expert", "attempts", "ours", "paper", "Δ"]
+    assert cells.loc["adroit: door"].tolist() == ["PPO, 1.40 M steps, 2.0 MB", "200", "93.5", "100.0", "-6.5"]
+    assert cells.loc["metaworld Medium: basketball", "expert"] == ""
+    assert means.loc["mean", "ours"] == pytest.approx((93.5 + 99.0) / 2)

@@ -26,6 +26,7 @@ class ExpertStats:
     task: str
     successes: int
     attempts: int
+    expert: str = ""  # what the expert is, as its `summary` says (an RL expert: algorithm, steps, size)
 
     @property
     def success_rate(self) -> float:
@@ -166,9 +167,9 @@ def expert_success(suite: Suite, task: str, attempts: int, seed: int, *, expert_
     """Success of the expert over `attempts` episodes without rendering (physics only: same
     outcomes as collection, which renders but never feeds images to the expert)."""
     suite.check_task(task)
-    _, expert = make_expert(suite, expert_name, task)
+    name, expert = make_expert(suite, expert_name, task)
     env = suite.make_env(task, render=False)
-    stats = ExpertStats(task, 0, 0)
+    stats = ExpertStats(task, 0, 0, getattr(expert, "summary", getattr(expert, "kind", name)))
     try:
         for index in range(attempts):
             episode_seed = seeding.demo_episode_seed(seed, index)

@@ -22,7 +22,7 @@ def write_expert_table(suite: Suite, tasks: list[str], attempts: int, seed: int,
     for task in tqdm(tasks, desc="expert success", unit="task"):
         started = time.perf_counter()
         stats = expert_success(suite, task, attempts, seed)
-        rows.append({"group": suite.group_of(task), "task": task, "attempts": stats.attempts,
+        rows.append({"group": suite.group_of(task), "task": task, "expert": stats.expert, "attempts": stats.attempts,
                      "ours_%": 100 * stats.success_rate, "seconds": time.perf_counter() - started})
     table = pd.DataFrame(rows)
     out.mkdir(parents=True, exist_ok=True)

@@ -161,15 +161,18 @@ def expert_table(expert_csvs: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, pd
         paper_rate = reference[reference.benchmark == benchmark].set_index("task").success_rate
         for row in table.to_dict("records"):
             rows.append({"suite": suite, "group": row["group"], "task": row["task"], "attempts": int(row["attempts"]),
+                         # CSVs written before experts described themselves have no `expert` column.
+                         "expert": "" if pd.isna(row.get("expert", "")) else str(row.get("expert", "")),
                          "ours": float(row["ours_%"]), "paper": float(paper_rate.get(row["task"], np.nan))})
     df = pd.DataFrame(rows)
     df["Δ"] = df["ours"] - df["paper"]
     # A suite whose one group bears its name (Adroit) is named once.
     index = [f"{r.suite}{'' if r.group == r.suite else ' ' + r.group}: {r.task}" for r in df.itertuples()]
     means = pd.DataFrame({"ours": df["ours"].values, "paper": df["paper"].values}, index=index)
-    cells = pd.DataFrame({"attempts": df["attempts"].astype(str).values, "ours": df["ours"].map(format_cell).values,
-                          "paper": df["paper"].map(format_cell).values, "Δ": df["Δ"].map(_signed).values}, index=index)
-    cells.loc["mean"] = ["", format_cell(df["ours"].mean()), format_cell(df["paper"].mean()), _signed(df["Δ"].mean())]
+    cells = pd.DataFrame({"expert": df["expert"].values, "attempts": df["attempts"].astype(str).values,
+                          "ours": df["ours"].map(format_cell).values, "paper": df["paper"].map(format_cell).values,
+                          "Δ": df["Δ"].map(_signed).values}, index=index)
+    cells.loc["mean"] = ["", "", format_cell(df["ours"].mean()), format_cell(df["paper"].mean()), _signed(df["Δ"].mean())]
     means.loc["mean"] = [df["ours"].mean(), df["paper"].mean()]
     return cells, means
 
