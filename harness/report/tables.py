@@ -172,7 +172,8 @@ def expert_table(expert_csvs: dict[str, pd.DataFrame]) -> tuple[pd.DataFrame, pd
     cells = pd.DataFrame({"expert": df["expert"].values, "attempts": df["attempts"].astype(str).values,
                           "ours": df["ours"].map(format_cell).values, "paper": df["paper"].map(format_cell).values,
                           "Δ": df["Δ"].map(_signed).values}, index=index)
-    cells.loc["mean"] = ["", "", format_cell(df["ours"].mean()), format_cell(df["paper"].mean()), _signed(df["Δ"].mean())]
+    cells.loc["mean"] = ["", "", format_cell(df["ours"].mean()), format_cell(df["paper"].mean()),
+                         _signed(df["Δ"].mean())]
     means.loc["mean"] = [df["ours"].mean(), df["paper"].mean()]
     return cells, means
 
