@@ -53,6 +53,7 @@ class Policy(nn.Module, abc.ABC):
         super().__init__()
         self.config = config
         self.context = context
+        self.training_progress = 0.0  # step / total steps, set by the trainer (for schedules)
 
     @property
     def data_request(self) -> DataRequest:
@@ -110,8 +111,9 @@ class Policy(nn.Module, abc.ABC):
         from, or that they were explicitly left random)."""
         return {}
 
-    def set_training_progress(self, fraction: float) -> None:  # noqa: B027 - most policies ignore it
+    def set_training_progress(self, fraction: float) -> None:
         """Called by the trainer before each step with step / total_steps (e.g. for schedules)."""
+        self.training_progress = float(fraction)
 
     def reset(self) -> None:  # noqa: B027 - stateless by default
         """Called at the start of every evaluation episode."""

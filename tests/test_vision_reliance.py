@@ -144,6 +144,36 @@ def test_the_shortcut_levers_are_options_of_every_image_method(tmp_path):
             policy_and_windows(tmp_path, "dp", proprio_dropout=bad)
 
 
+def test_p_masking_is_one_lever_of_every_image_method(tmp_path):
+    """`proprio_mask` (the H3DP paper's p-masking, Appendix D.3) drops proprioception with p = 1 - t/T:
+    at the start of training the condition does not depend on it, at the end it always does, and an
+    evaluation always sees it; DP, DP (w/ depth) and H3DP share the one implementation."""
+    from policies.common.proprio import mask_proprio
+
+    def condition(policy, batch):
+        torch.manual_seed(1)  # the same random crop for both calls
+        cond = policy.encode(batch)
+        return torch.cat(cond[0], dim=-1) if isinstance(cond, tuple) else cond  # H3DP: a condition per scale
+
+    for name in ("dp", "dp_depth", "h3dp"):
+        policy, windows = policy_and_windows(tmp_path, name, proprio_mask=True)
+        batch = {key: value[:16] for key, value in windows.batch.items()}
+        moved = {**batch, "proprio": batch["proprio"] + 0.5}
+        policy.train()
+        policy.set_training_progress(0.0)
+        assert torch.equal(condition(policy, batch), condition(policy, moved)), name
+        policy.set_training_progress(1.0)
+        assert not torch.equal(condition(policy, batch), condition(policy, moved)), name
+        policy.eval()
+        policy.set_training_progress(0.0)
+        assert not torch.equal(condition(policy, batch), condition(policy, moved)), name
+    proprio = torch.ones(10_000, 8)
+    kept = mask_proprio(proprio, dropout=0.0, scheduled=True, progress=0.3, training=True)[:, 0]
+    assert 0.27 < float(kept.mean()) < 0.33  # p = 0.7 at 30% of training
+    with pytest.raises(HarnessError, match="proprio_mask .* needs both inputs"):
+        policy_and_windows(tmp_path, "dp-blind", proprio_mask=True)
+
+
 def test_a_report_of_the_blind_control_alone_shows_it_as_a_method(tmp_path, capsys):
     """The blind control is a control, not an ablation: a report of its runs alone has it in the
     summary (it used to find no method and fail), with its reliance of exactly 0 in the vision table."""

@@ -18,10 +18,12 @@ class DPConfig:
     use_vision: bool = True
     # Levers against the proprioceptive shortcut (off in every budget; docs/design-choices.md, "Vision
     # reliance"): a LayerNorm on the image features, as DP3's encoder ends in, so the FiLM condition
-    # sees them at the scale of the normalised proprioception; and proprioception dropped per sample
-    # with this probability in training.
+    # sees them at the scale of the normalised proprioception; proprioception dropped per sample
+    # with this probability in training; and the H3DP paper's p-masking (Appendix D.3: dropped with
+    # p = 1 - t/T), H3DP's `proprio_mask`, here for DP alike.
     visual_norm: bool = False
     proprio_dropout: float = 0.0
+    proprio_mask: bool = False
     down_dims: tuple[int, ...] = (64, 128)
     step_embed_dim: int = 64
     kernel_size: int = 3
@@ -30,3 +32,5 @@ class DPConfig:
         if not (self.use_vision or self.use_proprio):
             raise ValueError("a policy needs an input: use_vision and use_proprio cannot both be false")
         check_dropout(self.proprio_dropout)
+        if self.proprio_mask and not (self.use_vision and self.use_proprio):
+            raise ValueError("proprio_mask masks proprioception so that the images are read: it needs both inputs")

@@ -13,7 +13,7 @@ from policies.base import PolicyContext
 from policies.common import diffusion
 from policies.common.global_condition import GlobalConditionDiffusionPolicy
 from policies.common.normalizer import Normalizer
-from policies.common.proprio import drop_proprio
+from policies.common.proprio import mask_proprio
 from policies.common.unet1d import ConditionalUnet1D
 from policies.common.vision import crop, crop_shape, depth_to_unit, make_encoder
 from policies.dp.configuration_dp import DPConfig
@@ -38,16 +38,18 @@ def image_features(obs: dict[str, torch.Tensor], encoder: torch.nn.Module, crop_
 
 def encode_observation(obs: dict[str, torch.Tensor], encoder: torch.nn.Module | None, crop_size: tuple[int, int],
                        training: bool, normalizer: Normalizer, use_depth: bool, use_proprio: bool,
-                       depth_range: tuple[float, float], proprio_dropout: float = 0.0) -> torch.Tensor:
+                       depth_range: tuple[float, float], proprio_dropout: float = 0.0, proprio_mask: bool = False,
+                       progress: float = 0.0) -> torch.Tensor:
     """Observation window -> image features of every step (none without an encoder) [then normalised
-    proprioception of every step, dropped per sample with `proprio_dropout` in training], one vector
-    per sample (B, T_o * ([feature_dim] + [proprio_dim]))."""
+    proprioception of every step, masked per sample in training by `proprio_mask`'s schedule at
+    training `progress` and by `proprio_dropout`], one vector per sample (B, T_o * ([feature_dim] + [proprio_dim]))."""
     parts = []
     if encoder is not None:
         parts.append(image_features(obs, encoder, crop_size, training, use_depth, depth_range))
     if use_proprio:
         proprio = normalizer.normalize("proprio", obs["proprio"].float()).flatten(1)
-        parts.append(drop_proprio(proprio, proprio_dropout, training))
+        parts.append(mask_proprio(proprio, dropout=proprio_dropout, scheduled=proprio_mask, progress=progress,
+                                  training=training))
     return torch.cat(parts, dim=-1)
 
 
@@ -82,7 +84,7 @@ class DiffusionPolicy(GlobalConditionDiffusionPolicy):
         """Observation window -> one condition vector per sample (B, cond_dim)."""
         return encode_observation(obs, self.encoder, self.crop_size, self.training, self.normalizer,
                                   self.config.use_depth, self.config.use_proprio, self.context.depth_range_m,
-                                  self.config.proprio_dropout)
+                                  self.config.proprio_dropout, self.config.proprio_mask, self.training_progress)
 
     def visual_features(self, obs: dict[str, torch.Tensor]) -> torch.Tensor | None:
         if self.encoder is None:

@@ -16,7 +16,7 @@ from policies.base import DataRequest, Policy, PolicyContext
 from policies.common import diffusion
 from policies.common.multiscale_vq import MultiScaleQuantizer
 from policies.common.normalizer import Normalizer
-from policies.common.proprio import drop_proprio
+from policies.common.proprio import mask_proprio
 from policies.common.unet1d import ConditionalUnet1D
 from policies.common.vision import crop, crop_shape, depth_to_unit
 from policies.h3dp.configuration_h3dp import H3DPConfig
@@ -66,7 +66,6 @@ class H3DPPolicy(Policy):
         self.normalizer = Normalizer({"action": context.action_dim, "proprio": context.proprio_dim})
         self.register_buffer("gmm_table", torch.zeros(GMM_GRID, dtype=torch.long))
         self.scheduler = diffusion.make_scheduler(context.diffusion)
-        self.training_progress = 0.0
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
@@ -87,9 +86,6 @@ class H3DPPolicy(Policy):
             d_min, d_max = self.context.depth_range_m
             table = gmm_layer_table(stats["depth"]["sample"], self.config.n_layers, d_min, d_max, GMM_GRID)
             self.gmm_table.copy_(torch.from_numpy(table))
-
-    def set_training_progress(self, fraction: float) -> None:
-        self.training_progress = float(fraction)
 
     # --- Section 3.1: depth-aware layering ---------------------------------------------------------
     def layer_images(self, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
@@ -117,12 +113,9 @@ class H3DPPolicy(Policy):
         multiscale, consistency, usage = self._multiscale(obs)
         proprio = None
         if self.config.use_proprio:
-            proprio = self.normalizer.normalize("proprio", obs["proprio"].float()).flatten(1)
-            if self.config.proprio_mask and self.training:
-                # Appendix D.3: p(t) = 1 - t/T, from always masked to never over training.
-                keep = torch.rand(b, 1, device=proprio.device) >= 1.0 - self.training_progress
-                proprio = proprio * keep
-            proprio = drop_proprio(proprio, self.config.proprio_dropout, self.training)
+            proprio = mask_proprio(self.normalizer.normalize("proprio", obs["proprio"].float()).flatten(1),
+                                   dropout=self.config.proprio_dropout, scheduled=self.config.proprio_mask,
+                                   progress=self.training_progress, training=self.training)
         conds = [self._project(f_hat, b) for f_hat in multiscale]
         return [c if proprio is None else torch.cat([c, proprio], dim=-1) for c in conds], consistency, usage
 
