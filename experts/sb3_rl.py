@@ -228,6 +228,9 @@ class ExpertRecord:
         except (OSError, ValueError) as exc:
             raise HarnessError(f"the RL expert's record {path} is unreadable ({exc})") from exc
         where = f"the RL expert's record {path}"
+        if isinstance(values, dict) and "files" not in values:
+            raise HarnessError(f"{where} records no sha256 of its files (written before they were recorded): "
+                               f"retrain it with `{values.get('reproduce', 'harness expert train')} --restart`")
         check_keys(cls, values, where)
         points = values["success_curve"]
         if not isinstance(points, list) or not points:
@@ -664,9 +667,13 @@ class RLExpert:
         return f"{self.record.algorithm.upper()}, {self.record.expert_steps / 1e6:.2f} M steps, {size / 1e6:.1f} MB"
 
     @property
-    def measured_success(self) -> float:
-        """The success it was selected with (collection plans its attempts by it)."""
-        return self.record.success
+    def measured_success(self):
+        """The success it was selected with, as successes of episodes (collection plans its attempts by
+        its lower confidence bound)."""
+        from harness.data.collect import MeasuredSuccess
+
+        episodes = int(self.record.config["eval_episodes"])
+        return MeasuredSuccess(round(self.record.success * episodes), episodes)
 
     def reset(self, seed: int | None = None) -> None:  # seed: unused, the expert reacts to observations
         """The agent's policy is a function of the current state."""

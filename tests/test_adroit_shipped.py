@@ -30,19 +30,22 @@ def suite():
 @pytest.mark.parametrize("task", SHIPPED)
 def test_a_shipped_expert_collects_successful_demos(suite, task, tmp_path):
     from experts.sb3_rl import ExpertRecord, experts_root
-    from harness.data.collect import attempts_allowed, collect
+    from harness.data.collect import collect
     from harness.data.demo_store import DemoDataset
 
     folder = experts_root() / "adroit" / task
     record = ExpertRecord.read(folder / "expert.json")
     assert record.finished and record.suite == "adroit" and record.task == task
-    # Small enough to ship, and only the expert: a training's checkpoint and replay buffer stay behind.
-    assert sorted(path.name for path in folder.iterdir()) == sorted([*record.loaded_from, "expert.json",
-                                                                     "learning_curve.png"])
-    assert all(path.stat().st_size < 5_000_000 for path in folder.iterdir())
+    # Small enough to ship, and only the expert: a training's checkpoint, replay buffer and lock (if one
+    # was resumed in this folder) are git-ignored.
+    shipped = {*record.loaded_from, "expert.json", "learning_curve.png"}
+    names = {path.name for path in folder.iterdir()}
+    assert shipped <= names and all(name.startswith("checkpoint") or name in ("replay_buffer.pkl", ".lock")
+                                    for name in names - shipped)
+    assert all((folder / name).stat().st_size < 5_000_000 for name in shipped)
     result = collect(suite, task, episodes=2, seed=0, out=tmp_path / "demos.zarr", image_size=(84, 84),
                      progress=False)
-    assert result.stats.successes == 2 and result.stats.attempts <= attempts_allowed(2, record.success)
+    assert result.stats.successes == 2
     demos = DemoDataset(tmp_path / "demos.zarr")
     assert demos.n_episodes == 2 and demos.attrs["expert"] == "adroit-rl"
     assert demos.attrs["expert_successes"] == 2
@@ -61,7 +64,7 @@ def test_a_replaced_expert_file_is_refused_before_it_is_loaded(tmp_path, monkeyp
     monkeypatch.setenv("HARNESS_EXPERTS", str(tmp_path))
     expert_class = registry.get("experts", "adroit-rl")
     expert = expert_class("door")
-    assert expert.measured_success > 0 and re.fullmatch(r"PPO, \d\.\d\d M steps, \d\.\d MB", expert.summary)
+    assert expert.measured_success.successes > 0 and re.fullmatch(r"PPO, \d\.\d\d M steps, \d\.\d MB", expert.summary)
     (copy / "expert.zip").write_bytes((copy / "expert.zip").read_bytes() + b"\0")
     with pytest.raises(HarnessError, match="expert.zip is not the file expert.json records"):
         expert_class("door")

@@ -176,11 +176,11 @@ def test_rl_expert_trains_resumes_and_collects_like_any_expert(suite, tmp_path, 
     assert json.loads((folder / "expert.json").read_text())["steps"] == 1536
     # Collection plans its attempts by the expert's measured success: this 1,536-step agent opens no door
     # on its selection layouts, so collecting with it is refused before any simulator work.
-    assert longer.success == 0.0 and expert.measured_success == 0.0
+    assert longer.success == 0.0 and expert.measured_success.successes == 0
     assert main(["collect", "--suite", "adroit", "--task", "door", "--episodes", "1", "--expert", "adroit-rl",
                  "--out", str(tmp_path / "refused.zarr")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["error: expert 'adroit-rl' on door: the expert's measured success is 0%: it cannot collect "
+    assert err == ["error: expert 'adroit-rl' on door: the expert's measured success is 0/2: it cannot collect "
                    "demonstrations"]
     assert not (tmp_path / "refused.zarr").exists()
     assert registry.get("experts", "adroit-rl").suites == ("adroit",)

@@ -168,16 +168,38 @@ def test_doctor_renders_here(capsys):
         assert "suite maniskill ok   PickCube: rendered [64, 64, 3] RGB-D" in out
 
 
-@pytest.mark.parametrize("success", [0.08, 0.32, 0.5, 0.875])
-def test_attempts_allowed_fall_short_less_than_once_in_a_thousand(success):
-    """A collection gives up after the attempts an expert of its measured success needs: at that count it
-    falls short of the demos asked for at most 1e-3 of the time (here counted on 200,000 binomial draws)."""
-    from harness.data.collect import ATTEMPTS_PER_DEMO, SHORTFALL_PROBABILITY, attempts_allowed
+@pytest.mark.parametrize("successes", [4, 16, 25, 47])
+def test_attempts_allowed_fall_short_less_than_once_in_a_thousand(successes):
+    """A collection gives up after the attempts an expert of its measured success needs, planned with the
+    success's lower 95% bound (Clopper-Pearson; scipy's beta quantile, pinned here): at that rate it falls
+    short of the demos asked for at most 1e-3 of the time (counted on 200,000 binomial draws)."""
+    from harness.data.collect import (
+        ATTEMPTS_PER_DEMO,
+        SHORTFALL_PROBABILITY,
+        MeasuredSuccess,
+        attempts_allowed,
+        success_lower_bound,
+    )
 
-    attempts = attempts_allowed(30, success)
+    measured = MeasuredSuccess(successes, 50)
+    bound = success_lower_bound(measured)
+    assert bound == pytest.approx({4: 0.02779, 16: 0.21210, 25: 0.37625, 47: 0.85216}[successes], abs=2e-5)
+    attempts = attempts_allowed(30, measured)
     assert attempts >= ATTEMPTS_PER_DEMO * 30
-    shortfalls = np.random.default_rng(0).binomial(attempts, success, 200_000) < 30
-    assert shortfalls.mean() < 2 * SHORTFALL_PROBABILITY
-    if attempts > ATTEMPTS_PER_DEMO * 30:  # and not many more than needed: 20% fewer fall short over ten times as often
-        assert (np.random.default_rng(1).binomial(int(0.8 * attempts), success, 200_000) < 30).mean() > 0.01
-    assert attempts_allowed(30, None) == attempts_allowed(30, 1.0) == ATTEMPTS_PER_DEMO * 30
+    draws = np.random.default_rng(0)
+    assert (draws.binomial(attempts, bound, 200_000) < 30).mean() < 2 * SHORTFALL_PROBABILITY
+    if attempts > ATTEMPTS_PER_DEMO * 30:  # the smallest such n: one fewer falls short more often than that
+        from harness.data.collect import _fewer_than
+
+        assert _fewer_than(30, attempts - 1, bound) >= SHORTFALL_PROBABILITY > _fewer_than(30, attempts, bound)
+    assert attempts_allowed(30, None) == ATTEMPTS_PER_DEMO * 30
+
+
+def test_a_collection_no_seed_can_hold_is_refused_up_front():
+    from harness.data.collect import MeasuredSuccess, attempts_allowed
+    from harness.errors import HarnessError
+
+    with pytest.raises(HarnessError, match="would need more than 100,000 attempts for 30 demos"):
+        attempts_allowed(30, MeasuredSuccess(1, 100_000))
+    with pytest.raises(HarnessError, match="measured success is 0/50"):
+        attempts_allowed(30, MeasuredSuccess(0, 50))

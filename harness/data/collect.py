@@ -79,30 +79,69 @@ def make_expert(suite: Suite, expert_name: str | None, task: str):
     return name, expert_cls(task, **extra)
 
 
-# Collection gives up only when an expert of the measured success would have fallen this short of the
-# demos asked for less often than once in a thousand collections.
+@dataclass(frozen=True)
+class MeasuredSuccess:
+    """An expert's success as it was measured: `successes` of `episodes` (an RL expert's selection)."""
+
+    successes: int
+    episodes: int
+
+
+# Collection gives up once an expert of the measured success would have fallen short of the demos asked
+# for less often than once in a thousand collections, planned with its success's lower 95% bound.
 SHORTFALL_PROBABILITY = 1e-3
+CONFIDENCE = 0.95
 # An expert without a measured success (scripted, motion-planned) gets this many attempts per demo.
 ATTEMPTS_PER_DEMO = 4
 
 
-def attempts_allowed(episodes: int, success: float | None) -> int:
-    """The attempts a collection of `episodes` demos may make: at least ATTEMPTS_PER_DEMO per demo, and
-    for an expert of measured `success` the smallest n with P(Binomial(n, success) < episodes) below
-    SHORTFALL_PROBABILITY (30 demos: 614 attempts for an 8% expert, 145 for 32%, the floor of 120 from 70% up)."""
-    floor = ATTEMPTS_PER_DEMO * episodes
-    if success is None or success >= 1.0:
+def attempts_allowed(demos: int, measured: MeasuredSuccess | None) -> int:
+    """The attempts a collection of `demos` demos may make: ATTEMPTS_PER_DEMO per demo, or for an expert
+    with a measured success the smallest n with P(Binomial(n, p) < demos) < SHORTFALL_PROBABILITY where
+    p is that success's one-sided lower CONFIDENCE bound (Clopper-Pearson): an RL expert's success is the
+    best of several noisy measurements, which runs high (Door: 90% selected, 87.5% on 200 unseen layouts).
+    30 demos: 120 attempts for 47/50 (p = 0.85), 1,228 for 5/50 (p = 0.040). One HarnessError, before
+    any simulator work, for 0 successes or a plan beyond a demo seed's EPISODES_PER_SEED episodes."""
+    floor = ATTEMPTS_PER_DEMO * demos
+    if measured is None:
         return floor
-    if success <= 0.0:
-        raise HarnessError("the expert's measured success is 0%: it cannot collect demonstrations")
-    n = max(episodes, math.floor(episodes / success))
-    while _fewer_than(episodes, n, success) >= SHORTFALL_PROBABILITY:
-        n += max(1, n // 100)
-    return max(floor, n)
+    if measured.successes <= 0:
+        raise HarnessError(f"the expert's measured success is 0/{measured.episodes}: it cannot collect "
+                           "demonstrations")
+    p = success_lower_bound(measured)
+
+    def enough(n: int) -> bool:
+        return _fewer_than(demos, n, p) < SHORTFALL_PROBABILITY
+
+    high = max(demos, floor)
+    while not enough(high):
+        if high >= seeding.EPISODES_PER_SEED:
+            raise HarnessError(f"the expert's measured success, {measured.successes}/{measured.episodes} (at "
+                               f"least {100 * p:.2g}% at {CONFIDENCE:.0%} confidence), would need more than "
+                               f"{seeding.EPISODES_PER_SEED:,} attempts for {demos} demos")
+        high = min(2 * high, seeding.EPISODES_PER_SEED)
+    low = demos - 1  # not enough: fewer attempts than demos never suffice
+    while high - low > 1:
+        middle = (low + high) // 2
+        low, high = (low, middle) if enough(middle) else (middle, high)
+    return max(floor, high)
+
+
+def success_lower_bound(measured: MeasuredSuccess) -> float:
+    """The one-sided lower CONFIDENCE bound of a binomial success rate (Clopper-Pearson): the p at which
+    `successes` or more of `episodes` happen with probability 1 - CONFIDENCE."""
+    alpha, k, n = 1.0 - CONFIDENCE, measured.successes, measured.episodes
+    if k >= n:
+        return alpha ** (1.0 / n)
+    low, high = 0.0, k / n
+    for _ in range(60):  # bisection: P(X >= k) rises with p
+        middle = (low + high) / 2
+        low, high = (middle, high) if 1.0 - _fewer_than(k, n, middle) < alpha else (low, middle)
+    return low
 
 
 def _fewer_than(k: int, n: int, p: float) -> float:
-    """P(Binomial(n, p) < k), summed in log space (n reaches thousands for a weak expert)."""
+    """P(Binomial(n, p) < k) for 0 < p < 1, summed in log space (n reaches thousands for a weak expert)."""
     log_p, log_q = math.log(p), math.log1p(-p)
     terms = (math.lgamma(n + 1) - math.lgamma(i + 1) - math.lgamma(n - i + 1) + i * log_p + (n - i) * log_q
              for i in range(k))
@@ -125,7 +164,7 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
     check_output_dir(out, overwrite)  # fail before any simulator work
     name, expert = make_expert(suite, expert_name, task)
     # An RL expert carries the success it was selected with; scripted experts measure none.
-    measured = getattr(expert, "measured_success", None)
+    measured: MeasuredSuccess | None = getattr(expert, "measured_success", None)
     try:
         max_attempts = max_attempts or attempts_allowed(episodes, measured)
     except HarnessError as exc:
@@ -143,7 +182,8 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
                 tqdm(total=episodes, desc=f"collect {task}", unit="demo", disable=not progress) as bar:
             while writer.n_episodes < episodes:
                 if stats.attempts >= max_attempts:
-                    expected = "" if measured is None else f" (its measured {100 * measured:.1f}% allowed them)"
+                    expected = ("" if measured is None else
+                                f" (its measured {measured.successes}/{measured.episodes} allowed them)")
                     raise HarnessError(f"expert {name!r} succeeded in only {stats.successes}/{stats.attempts} "
                                        f"attempts on {task}{expected}; fewer than the {episodes} demos asked for")
                 episode_seed = seeding.demo_episode_seed(seed, stats.attempts)
