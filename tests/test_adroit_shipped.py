@@ -6,13 +6,20 @@ import re
 
 import pytest
 
+from harness import provenance
+
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
 
 pytest.importorskip("gymnasium_robotics")
 pytest.importorskip("stable_baselines3")
 
-# The paper's Adroit tasks: each has a shipped expert.
-SHIPPED = ("door", "hammer", "pen")
+# Every expert the repository ships; Door and Hammer at least (Pen's is still in training, issue 32).
+SHIPPED = tuple(sorted(path.parent.name for path in
+                       (provenance.REPO_ROOT / "experts" / "trained" / "adroit").glob("*/expert.json")))
+
+
+def test_door_and_hammer_are_shipped():
+    assert {"door", "hammer"} <= set(SHIPPED)
 
 
 @pytest.fixture(autouse=True)
@@ -76,7 +83,10 @@ def test_the_adroit_suite_runs_end_to_end_on_shipped_experts(tmp_path):
 
     assert main(["run", "--suite", "adroit", "--budget", "smoke", "--policies", "dp", "--out", str(tmp_path / "runs"),
                  "--data", str(tmp_path / "data"), "--quiet"]) == 0
-    for task in SHIPPED:
+    # The paper's tasks without a shipped expert are skipped, saying why; the others ran.
+    ran = {path.parent.parent.parent.name for path in (tmp_path / "runs" / "adroit").glob("*/dp/smoke/seed_0")}
+    assert ran == set(SHIPPED) & {"door", "hammer", "pen"}
+    for task in ran:
         record = read_record(tmp_path / "runs" / "adroit" / task / "dp" / "smoke" / "seed_0" / "run.json")
         assert record.finished_ok, task
         # Its demos came from the shipped expert, at the success collection measured.
