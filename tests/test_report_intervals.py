@@ -418,3 +418,29 @@ def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(t
                  "--older-code", "--table", "per_task"]) == 0
     methods = (tmp_path / "again" / "intervals_metaworld.md").read_text()
     assert "| DP [ours, cpu] |" in methods and "H3DP (older code" in methods and "layering" not in methods
+
+
+def test_a_run_under_a_lever_is_a_method_of_its_own(tmp_path):
+    """A run trained with a policy option its budget does not set (`--option dp.proprio_mask=true`) is
+    named by it, in a row of its own, never averaged with the runs of the budget's options."""
+    import json
+
+    from harness.report.load import load_runs, options_note
+    from harness.runs import read_record
+
+    source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
+    runs = tmp_path / "runs" / "metaworld" / "button-press-topdown" / "dp" / "cpu"
+    for seed in (0, 1):
+        copy_run_as_current_code(source / f"seed_{seed}", runs / f"seed_{seed}")
+    path = runs / "seed_1" / "run.json"
+    record = json.loads(path.read_text())
+    record["config"]["policy_options"] = {**record["config"]["policy_options"], "proprio_mask": True}
+    path.write_text(json.dumps(record))
+    assert options_note(read_record(runs / "seed_0" / "run.json")) == ""
+    assert options_note(read_record(path)) == "proprio_mask=true"
+    frame = load_runs(tmp_path / "runs")
+    assert sorted(frame.note) == ["", "proprio_mask=true"]
+    assert main(["report", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "report"), "--table",
+                 "per_task"]) == 0
+    table = (tmp_path / "report" / "per_task_metaworld.md").read_text()
+    assert "| DP [ours, cpu] |" in table and "| DP (proprio_mask=true) [ours, cpu] |" in table

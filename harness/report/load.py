@@ -3,6 +3,7 @@ trained it, against this checkout's) and its cost, and the expert-success measur
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from datetime import datetime
@@ -12,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from harness import provenance, registry
-from harness.budgets import base_policy
+from harness.budgets import base_policy, resolve
 from harness.errors import HarnessError
 from harness.provenance import REPO_ROOT
 from harness.runs import run_records
@@ -99,13 +100,29 @@ def current_code_rows(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 def join_notes(*notes: str) -> str:
-    """A row's note from its parts (provenance, code), the empty ones left out."""
+    """A row's note from its parts (provenance, options, code), the empty ones left out."""
     return ", ".join(n for n in notes if n)
 
 
 def run_note(record) -> str:
-    """The note of one run on its own (the console's table): its provenance note and its code note."""
-    return join_notes(provenance_note(record.policy_provenance), code_note(record))
+    """The note of one run on its own (the console's table): its provenance, options and code notes."""
+    return join_notes(provenance_note(record.policy_provenance), options_note(record), code_note(record))
+
+
+def options_note(record) -> str:
+    """The policy options a run trained with that its budget does not set (today's budget file): a
+    lever given with `--option` (`proprio_mask=true`), or a budget changed since. A run under a lever
+    is another method, and gets a row of its own. "" when the budget cannot be read here."""
+    identity = record.identity
+    try:
+        budget_options = resolve(identity.budget, identity.suite, identity.policy, record.group).policy_options
+    except HarnessError:
+        return ""
+    ours, theirs = (json.loads(json.dumps(options)) for options in (record.config.policy_options, budget_options))
+    changed = {key: value for key, value in ours.items() if theirs.get(key, object()) != value}
+    dropped = sorted(set(theirs) - set(ours))
+    return ", ".join([f"{key}={json.dumps(value)}" for key, value in sorted(changed.items())]
+                     + [f"{key} unset" for key in dropped])
 
 
 def _task_episode_cap(record) -> int:
@@ -157,7 +174,8 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "success": 100 * record.success_top_k, "top_k": record.top_k,
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
                      "protocol_k": record.suite_config.top_k, "benchmark": record.suite_config.benchmark,
-                     "evaluations": record.evaluations, "provenance_note": provenance_note(record.policy_provenance),
+                     "evaluations": record.evaluations,
+                     "provenance_note": join_notes(provenance_note(record.policy_provenance), options_note(record)),
                      "code_status": origin.status, "code_version": origin.version,
                      "code_files_hash": origin.files_hash, "code_sha": origin.sha,
                      "current_code": not origin.status, "started": record.started,
