@@ -97,7 +97,8 @@ def job_state(job: TrainJob, out_root: Path) -> str:
 
 @dataclass(frozen=True)
 class CostEstimate:
-    steps: int  # optimiser steps of one run
+    steps: int  # optimiser steps of one run: the mean over the policy's jobs at the budget
+    steps_range: tuple[int, int]  # the fewest and the most of one job (suites' demos differ in length)
     steps_guessed: bool  # from FRAMES_PER_DEMO_GUESS: the demos are not collected yet and their length varies
     seconds: float | None  # wall seconds of one run, from measured runs of the policy at the budget
     source: str
@@ -126,26 +127,29 @@ def estimate_costs(grid: Grid, out_root: Path, data_root: Path) -> dict[tuple[st
     repository's committed records of them, if any."""
     here = measured_seconds_per_step(out_root)
     committed = measured_seconds_per_step(COMMITTED_RUNS) if Path(out_root).resolve() != COMMITTED_RUNS else {}
-    estimates = {}
+    steps_of: dict[tuple[str, str], list[int]] = defaultdict(list)
+    guessed_of: dict[tuple[str, str], bool] = defaultdict(bool)
     for job in grid.train:
         key = (job.config.policy, job.config.budget)
-        if key in estimates:
-            continue
         cached = _cached_frames(job.collect.path(data_root))
         # Where every episode runs to its cap (success scored at the last step), a demo's length is known.
         full_length = job.suite.config.success_rule == "final"
         frames = cached or job.config.demos * (job.suite.episode_cap(job.task) if full_length
                                                else FRAMES_PER_DEMO_GUESS)
-        guessed = not cached and not full_length
-        steps = job.config.train.epochs * math.ceil(frames / job.config.train.batch_size)
+        guessed_of[key] |= not cached and not full_length
+        steps_of[key].append(job.config.train.epochs * math.ceil(frames / job.config.train.batch_size))
+    estimates = {}
+    for key, job_steps in steps_of.items():
+        steps, guessed, span = round(statistics.mean(job_steps)), guessed_of[key], (min(job_steps), max(job_steps))
         if here.get(key):
-            estimates[key] = CostEstimate(steps, guessed, steps * statistics.median(here[key]),
+            estimates[key] = CostEstimate(steps, span, guessed, steps * statistics.median(here[key]),
                                           f"{len(here[key])} finished run(s) here")
         elif committed.get(key):
             source = f"{len(committed[key])} committed run(s) in results/runs, measured where they ran"
-            estimates[key] = CostEstimate(steps, guessed, steps * statistics.median(committed[key]), source)
+            estimates[key] = CostEstimate(steps, span, guessed, steps * statistics.median(committed[key]), source)
         else:
-            estimates[key] = CostEstimate(steps, guessed, None, "no finished run of this policy at this budget yet")
+            estimates[key] = CostEstimate(steps, span, guessed, None,
+                                          "no finished run of this policy at this budget yet")
     return estimates
 
 
@@ -179,8 +183,10 @@ def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -
     for (policy, budget), cost in costs.items():
         jobs = remaining.get((policy, budget), 0)
         per_job = f"{cost.seconds / 3600:.2f} h" if cost.seconds is not None else "unmeasured"
-        steps = (f"~{cost.steps:,} steps each (guessing {FRAMES_PER_DEMO_GUESS} frames a demo until its demos "
-                 "exist)" if cost.steps_guessed else f"{cost.steps:,} steps each")
+        low, high = cost.steps_range
+        steps = f"{cost.steps:,} steps each" if low == high else f"{low:,}-{high:,} steps a job (mean {cost.steps:,})"
+        if cost.steps_guessed:
+            steps = f"~{steps} (guessing {FRAMES_PER_DEMO_GUESS} frames a demo until its demos exist)"
         lines.append(f"  {policy} @ {budget}: {jobs} job(s) to run, {steps}, {per_job} each ({cost.source})")
         if cost.seconds is None:
             unknown.append(policy)

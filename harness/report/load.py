@@ -106,10 +106,20 @@ def join_notes(*notes: str) -> str:
 
 def run_note(record) -> str:
     """The note of one run on its own (the console's table): its provenance, options and code notes."""
-    return join_notes(provenance_note(record.policy_provenance), options_note(record), code_note(record))
+    return join_notes(policy_note(record), code_note(record))
 
 
-def options_note(record) -> str:
+def policy_note(record) -> str:
+    """What a run's policy was: its provenance note, then the options its budget does not set, less
+    those the provenance note already names (dp_dinov2's `weights: random` is its "random init")."""
+    said = provenance_note(record.policy_provenance)
+    return join_notes(said, options_note(record, skip=SAID_BY_PROVENANCE if said else ()))
+
+
+SAID_BY_PROVENANCE = ("weights",)
+
+
+def options_note(record, skip: tuple[str, ...] = ()) -> str:
     """The policy options a run trained with that its budget does not set (today's budget file): a
     lever given with `--option` (`proprio_mask=true`), or a budget changed since. A run under a lever
     is another method, and gets a row of its own. "" when the budget cannot be read here."""
@@ -119,10 +129,10 @@ def options_note(record) -> str:
     except HarnessError:
         return ""
     ours, theirs = (json.loads(json.dumps(options)) for options in (record.config.policy_options, budget_options))
-    changed = {key: value for key, value in ours.items() if theirs.get(key, object()) != value}
-    dropped = sorted(set(theirs) - set(ours))
-    return ", ".join([f"{key}={json.dumps(value)}" for key, value in sorted(changed.items())]
-                     + [f"{key} unset" for key in dropped])
+    changed = {key: value for key, value in ours.items() if theirs.get(key, object()) != value and key not in skip}
+    dropped = sorted(set(theirs) - set(ours) - set(skip))
+    return ", ".join([f"{key}={value if isinstance(value, str) else json.dumps(value)}"
+                      for key, value in sorted(changed.items())] + [f"{key} unset" for key in dropped])
 
 
 def _task_episode_cap(record) -> int:
@@ -175,7 +185,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "untrained": np.nan if record.success_untrained is None else 100 * record.success_untrained,
                      "protocol_k": record.suite_config.top_k, "benchmark": record.suite_config.benchmark,
                      "evaluations": record.evaluations,
-                     "provenance_note": join_notes(provenance_note(record.policy_provenance), options_note(record)),
+                     "provenance_note": policy_note(record),
                      "code_status": origin.status, "code_version": origin.version,
                      "code_files_hash": origin.files_hash, "code_sha": origin.sha,
                      "current_code": not origin.status, "started": record.started,
