@@ -44,6 +44,7 @@ import numpy as np
 
 from harness import provenance, seeding
 from harness.atomic import json_writer, write_atomic_together
+from harness.data.collect import MeasuredSuccess
 from harness.errors import HarnessError
 from harness.locks import Lock
 from harness.schema import check_keys, from_mapping
@@ -626,30 +627,35 @@ class RLExpert:
 
     @classmethod
     def unavailable(cls, task: str) -> str | None:
+        return cls._record_of(task)[1]
+
+    @classmethod
+    def _record_of(cls, task: str) -> tuple[ExpertRecord | None, str | None]:
+        """The expert's record with every file it is loaded from beside it, or why there is none."""
         directory = experts_root() / cls.suite_name / task
-        if (directory / "expert.json").exists():
-            try:
-                record = ExpertRecord.read(directory / "expert.json")
-            except HarnessError as exc:
-                return str(exc)
-            missing = [name for name in record.loaded_from if not (directory / name).exists()]
-            if missing:
-                pickled = (" (its expert_normalize.pkl, a pickle of an older harness, can run code when loaded "
-                           "and is not read: retrain it with --restart)"
-                           if (directory / "expert_normalize.pkl").exists() else "")
-                return (f"the RL expert in {directory} lacks {', '.join(missing)} "
-                        f"(an expert is every file beside expert.json){pickled}")
-            return None
-        return (f"no trained RL expert for {cls.suite_name}/{task} in {directory.parent.parent}; train one with "
-                f"`harness expert train --suite {cls.suite_name} --task {task} --algo ppo --steps N` "
-                "(or set HARNESS_EXPERTS)")
+        if not (directory / "expert.json").exists():
+            return None, (f"no trained RL expert for {cls.suite_name}/{task} in {directory.parent.parent}; train "
+                          f"one with `harness expert train --suite {cls.suite_name} --task {task} --algo ppo "
+                          "--steps N` (or set HARNESS_EXPERTS)")
+        try:
+            record = ExpertRecord.read(directory / "expert.json")
+        except HarnessError as exc:
+            return None, str(exc)
+        missing = [name for name in record.loaded_from if not (directory / name).exists()]
+        if missing:
+            pickled = (" (its expert_normalize.pkl, a pickle of an older harness, can run code when loaded "
+                       "and is not read: retrain it with --restart)"
+                       if (directory / "expert_normalize.pkl").exists() else "")
+            return None, (f"the RL expert in {directory} lacks {', '.join(missing)} "
+                          f"(an expert is every file beside expert.json){pickled}")
+        return record, None
 
     def __init__(self, task: str):
-        reason = self.unavailable(task)
+        record, reason = self._record_of(task)
         if reason:
             raise HarnessError(reason)
         self.directory = directory = experts_root() / self.suite_name / task
-        self.record = ExpertRecord.read(directory / "expert.json")
+        self.record = record
         check_hashes(directory, self.record.files, self.record.loaded_from, directory / "expert.json",
                      f"retrain it: {self.record.reproduce} --restart")
         self._transform = _observation_transform(None)
@@ -667,11 +673,9 @@ class RLExpert:
         return f"{self.record.algorithm.upper()}, {self.record.expert_steps / 1e6:.2f} M steps, {size / 1e6:.1f} MB"
 
     @property
-    def measured_success(self):
+    def measured_success(self) -> MeasuredSuccess:
         """The success it was selected with, as successes of episodes (collection plans its attempts by
         its lower confidence bound)."""
-        from harness.data.collect import MeasuredSuccess
-
         episodes = int(self.record.config["eval_episodes"])
         return MeasuredSuccess(round(self.record.success * episodes), episodes)
 

@@ -113,7 +113,7 @@ def attempts_allowed(demos: int, measured: MeasuredSuccess | None) -> int:
     def enough(n: int) -> bool:
         return _fewer_than(demos, n, p) < SHORTFALL_PROBABILITY
 
-    high = max(demos, floor)
+    high = floor  # at least `demos`
     while not enough(high):
         if high >= seeding.EPISODES_PER_SEED:
             raise HarnessError(f"the expert's measured success, {measured.successes}/{measured.episodes} (at "

@@ -3,6 +3,7 @@ trained it, against this checkout's) and its cost, and the expert-success measur
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -124,15 +125,24 @@ def options_note(record, skip: tuple[str, ...] = ()) -> str:
     lever given with `--option` (`proprio_mask=true`), or a budget changed since. A run under a lever
     is another method, and gets a row of its own. "" when the budget cannot be read here."""
     identity = record.identity
-    try:
-        budget_options = resolve(identity.budget, identity.suite, identity.policy, record.group).policy_options
-    except HarnessError:
+    theirs = _budget_policy_options(identity.budget, identity.suite, identity.policy, record.group)
+    if theirs is None:
         return ""
-    ours, theirs = (json.loads(json.dumps(options)) for options in (record.config.policy_options, budget_options))
+    ours = json.loads(json.dumps(record.config.policy_options))
     changed = {key: value for key, value in ours.items() if theirs.get(key, object()) != value and key not in skip}
     dropped = sorted(set(theirs) - set(ours) - set(skip))
     return ", ".join([f"{key}={value if isinstance(value, str) else json.dumps(value)}"
                       for key, value in sorted(changed.items())] + [f"{key} unset" for key in dropped])
+
+
+@functools.cache
+def _budget_policy_options(budget: str, suite: str, policy: str, group: str) -> dict | None:
+    """Today's policy options of a budget as JSON values (lists, not tuples), read once per report for
+    every run that shares them; None when the budget cannot be read here."""
+    try:
+        return json.loads(json.dumps(resolve(budget, suite, policy, group).policy_options))
+    except HarnessError:
+        return None
 
 
 def _task_episode_cap(record) -> int:
