@@ -89,6 +89,28 @@ def test_residual_loop_reconstructs_features_as_scales_grow():
     assert usage["perplexity_scale4"] > 1.0
 
 
+def test_without_vector_quantisation_the_features_follow_the_encoder_continuously():
+    """`vector_quantize=False` (the ablation of Eq. 2): no codebook lookup, so f̂_K moves with every
+    change of f, where the quantised f̂_K holds still until a code flips; the refiners still learn
+    from L_consistency."""
+    torch.manual_seed(0)
+    scales = ((1, 1), (3, 3), (7, 7))
+    features = torch.randn(4, 2, 8, 7, 7)
+    nudge = 1e-3 * torch.randn_like(features)
+    quantised = MultiScaleQuantizer(2, 8, 16, scales, beta=0.25).eval()
+    continuous = MultiScaleQuantizer(2, 8, 16, scales, beta=0.25, quantize=False).eval()
+    with torch.no_grad():
+        still = quantised(features).features[-1] - quantised(features + nudge).features[-1]
+        moved = continuous(features).features[-1] - continuous(features + nudge).features[-1]
+    assert float(still.abs().max()) < 1e-6  # float rounding of f + f̂ - f
+    assert float(moved.abs().max()) > 1e-4
+    continuous.train()
+    out = continuous(features)
+    assert out.indices == [] and out.usage == {}
+    out.consistency.backward()
+    assert all(r.weight.grad is not None and float(r.weight.grad.abs().sum()) > 0 for r in continuous.refiners)
+
+
 def test_stage_of_every_timestep_matches_the_boundaries():
     steps = torch.arange(50)  # diffusers' 0-based timesteps; paper t = step + 1
     stage = stage_index(steps, 50, (0.0, 0.4, 0.6, 0.8, 1.0)).tolist()

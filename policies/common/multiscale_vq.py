@@ -32,7 +32,7 @@ class MultiScaleOutput(NamedTuple):
     features: list[torch.Tensor]  # [f̂_1 .. f̂_K], each (B, M, C, h_K, w_K)
     consistency: torch.Tensor  # Eq. 3 summed over scales and groups (0 outside training)
     usage: dict[str, float]  # codebook perplexity per scale (training only)
-    indices: list[torch.Tensor]  # token maps r_k, each (B, M, h_k, w_k)
+    indices: list[torch.Tensor]  # token maps r_k, each (B, M, h_k, w_k); none without quantisation
 
 
 class MultiScaleQuantizer(nn.Module):
@@ -44,7 +44,8 @@ class MultiScaleQuantizer(nn.Module):
     DEAD_FRACTION = 0.03  # a code is dead when its usage share falls below 3% of the uniform 1/V
 
     def __init__(self, layers: int, channels: int, codebook_size: int, scales: tuple[tuple[int, int], ...],
-                 beta: float, similarity: str = "l2", upsample: str = "bilinear", phi_ratio: float = 1.0):
+                 beta: float, similarity: str = "l2", upsample: str = "bilinear", phi_ratio: float = 1.0,
+                 quantize: bool = True):
         super().__init__()
         if similarity not in ("l2", "cosine"):
             raise ValueError(f"similarity must be l2 or cosine, got {similarity!r}")
@@ -52,6 +53,7 @@ class MultiScaleQuantizer(nn.Module):
             raise ValueError(f"upsample must be bilinear or bicubic, got {upsample!r}")
         self.layers, self.channels, self.scales, self.beta = layers, channels, tuple(scales), beta
         self.similarity, self.upsample, self.phi_ratio = similarity, upsample, phi_ratio
+        self.quantizes = quantize
         self.codebooks = nn.Parameter(torch.randn(layers, codebook_size, channels) / channels ** 0.5)
         self.register_buffer("code_usage", torch.full((layers, codebook_size), 1.0 / codebook_size))
         self.register_buffer("initialised", torch.tensor(False))
@@ -107,22 +109,26 @@ class MultiScaleQuantizer(nn.Module):
         inputs, indices = [], []
         for k, size in enumerate(self.scales):
             coarse = F.interpolate(residual.flatten(0, 1), size=size, mode="area").view(b, m, c, *size)
-            if self.training and not bool(self.initialised):
-                self._restart_codes(coarse.detach(), torch.ones(m, self.codebooks.shape[1], dtype=torch.bool,
-                                                                device=coarse.device))
-                self.initialised.fill_(True)
-            codes, index = self.quantize(coarse)
+            if not self.quantizes:
+                codes = coarse
+            else:
+                if self.training and not bool(self.initialised):
+                    self._restart_codes(coarse.detach(), torch.ones(m, self.codebooks.shape[1], dtype=torch.bool,
+                                                                    device=coarse.device))
+                    self.initialised.fill_(True)
+                codes, index = self.quantize(coarse)
+                indices.append(index)
             step = self.refine(k, codes, (h_k, w_k))
             accumulated = accumulated + step
             residual = residual - step
             outputs.append(accumulated + features - target)  # value f̂_k, gradient also to the encoder
-            indices.append(index)
             if self.training:  # losses and code statistics are training-time work only
                 consistency = consistency + F.mse_loss(accumulated, target) + self.beta * F.mse_loss(
                     features, accumulated.detach())
-                usage[f"perplexity_scale{k + 1}"] = _perplexity(index, self.codebooks.shape[1])
-                inputs.append(coarse.detach().permute(1, 0, 3, 4, 2).reshape(m, -1, c))
-        if self.training:
+                if self.quantizes:
+                    usage[f"perplexity_scale{k + 1}"] = _perplexity(index, self.codebooks.shape[1])
+                    inputs.append(coarse.detach().permute(1, 0, 3, 4, 2).reshape(m, -1, c))
+        if self.training and self.quantizes:
             self._track_usage(torch.cat(inputs, dim=1),
                               torch.cat([i.transpose(0, 1).reshape(m, -1) for i in indices], dim=1))
         return MultiScaleOutput(outputs, consistency * m, usage, indices)

@@ -19,6 +19,9 @@ class H3DPConfig:
     channels: int = 32  # C, per layer
     encoder_widths: tuple[int, ...] = (16, 32, 32)  # VQGAN-style encoder widths per layer
     codebook_size: int = 128  # V, per layer
+    # off: Q (Eq. 2) is the identity, f̂_k the continuous residual pyramid (an ablation, not in the paper;
+    # docs/design-choices.md, "Levers against the shortcut")
+    vector_quantize: bool = True
     beta: float = 0.25  # Eq. 3
     alpha: float = 1.0  # weight of L_consistency in the total loss
     cond_dim: int = 128  # per observation step, after the projection of f̂_k

@@ -54,7 +54,7 @@ class H3DPPolicy(Policy):
         finest = tuple(config.active_scales[-1])
         self.encoder = LayeredEncoder(layers, 4, tuple(config.encoder_widths), config.channels, finest)
         self.quantizer = MultiScaleQuantizer(layers, config.channels, config.codebook_size, config.active_scales,
-                                             config.beta)
+                                             config.beta, quantize=config.vector_quantize)
         reduced = 8
         self.projection = nn.Sequential(
             nn.Conv2d(layers * config.channels, layers * reduced, 1, groups=layers), nn.Flatten(),
