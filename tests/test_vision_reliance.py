@@ -67,19 +67,21 @@ def write_spot_store(path, episodes: int = 4, length: int = 6) -> DemoDataset:
     return DemoDataset(path)
 
 
-@pytest.mark.slow  # trains DP until it acts from its images
-def test_reliance_is_clearly_positive_for_a_policy_that_acts_from_its_images(tmp_path):
-    """DP fitted to actions that only the images tell (a bright square placed by the action) must
-    read them off the images: shuffling the images between windows raises its loss. Before the fit
-    the same measure reads ~0, so it cannot pass by itself. (Measured: reliance stays ~0 for the first
-    ~250 steps, while the loss halves by learning the actions' spread alone, then rises to +0.6 by
-    step 300 and +2.6 by 500: the shortcut first, vision after.)"""
-    seeing, _ = policy_and_windows(tmp_path, "dp", use_proprio=False)
-    windows = HeldOutWindows.from_dataset(write_spot_store(tmp_path / "spots.zarr"), resolve("smoke", "metaworld", "dp")
-                                          .horizons, seeing.obs_keys, PROBE)
+@pytest.mark.slow  # trains each image policy until it acts from its images
+@pytest.mark.parametrize("policy", ["dp", "h3dp"])
+def test_reliance_is_clearly_positive_for_a_policy_that_acts_from_its_images(tmp_path, policy):
+    """A policy fitted to actions that only the images tell (a bright square placed by the action)
+    must read them off the images: shuffling the images between windows raises its loss. Before the
+    fit the same measure reads ~0, so it cannot pass by itself. (Measured, DP: reliance stays ~0 for
+    the first ~250 steps, while the loss halves by learning the actions' spread alone, then rises to
+    +0.6 by step 300 and +2.6 by 500: the shortcut first, vision after. H3DP: +2.7 by 500 steps at
+    its default alpha = 0.1; at alpha = 1.0 it read 0.000 after 1,000 steps.)"""
+    seeing, _ = policy_and_windows(tmp_path, policy, use_proprio=False)
+    windows = HeldOutWindows.from_dataset(write_spot_store(tmp_path / "spots.zarr"),
+                                          resolve("smoke", "metaworld", policy).horizons, seeing.obs_keys, PROBE)
     before = measure(seeing, windows, PROBE, epoch=0, step=0)
     seeing.train()
-    assert_learns_on_fixed_batch(seeing, windows.batch, steps=450, lr=1e-3, ratio=0.5)
+    assert_learns_on_fixed_batch(seeing, windows.batch, steps=500, lr=1e-3, ratio=0.5)
     after = measure(seeing, windows, PROBE, epoch=1, step=450)
     assert after.reliance > 0.2 > abs(before.reliance), (before, after)
     assert after.feature_std is not None and after.feature_std > 0

@@ -23,7 +23,12 @@ class H3DPConfig:
     # docs/design-choices.md, "Levers against the shortcut")
     vector_quantize: bool = True
     beta: float = 0.25  # Eq. 3
-    alpha: float = 1.0  # weight of L_consistency in the total loss
+    # Weight of L_consistency (Appendix B; the paper gives no value). At 1.0 the commitment terms, summed
+    # over every scale down to the 1x1 map, pull the encoder's features onto their coarse reconstructions
+    # faster than the diffusion loss can shape them: on a task whose actions only the image tells, H3DP
+    # read nothing after 1,000 steps (reliance 0.000; 0.1: +2.7 by 500 steps, as DP). docs/design-choices.md,
+    # "Residual quantisation".
+    alpha: float = 0.1
     cond_dim: int = 128  # per observation step, after the projection of f̂_k
     crop_fraction: float = 0.9
     # --- hierarchical action generation (Section 3.3) ---
