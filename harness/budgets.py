@@ -25,7 +25,7 @@ from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping, load_yaml
 from harness.seeding import MAX_SEED
 
-BUDGET_NAMES = ("smoke", "quick", "cpu", "long", "paper")
+BUDGET_NAMES = ("smoke", "quick", "cpu", "cpu_pmask", "long", "paper")
 
 
 @dataclass(frozen=True)
@@ -391,7 +391,8 @@ def base_policy(name: str) -> str:
 
 def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | None = None) -> RunConfig:
     """defaults <- suites[suite] <- suites[suite].groups[group]; then the policy's options, and a
-    variant's overrides on top of its base policy's."""
+    variant's overrides on top of its base policy's (and the budget's options for the variant itself
+    on top of those)."""
     raw = load_budget(budget) if isinstance(budget, str) else budget
     source = raw["_source"]
     suite_block = dict((raw.get("suites") or {}).get(suite, {}))
@@ -415,8 +416,10 @@ def resolve(budget: str | dict[str, Any], suite: str, policy: str, group: str | 
     budget_policies = merged.pop("policies", None)
     policy_options = _policy_block(budget_policies, policy, f"{source}: policies")
     if variant is not None:
+        # The base policy's options, the variant's overrides, then the budget's own for the variant
+        # (e.g. a budget that p-masks DP's proprioception keeps it for the blind control).
         policy_options = {**_policy_block(budget_policies, variant["policy"], f"{source}: policies"),
-                          **variant.get("options", {})}
+                          **variant.get("options", {}), **policy_options}
     try:
         train = train_config(merged.pop("train"), f"{source}: train")
         evaluation = from_mapping(EvalConfig, merged.pop("eval"), f"{source}: eval")

@@ -48,6 +48,20 @@ def test_variants_override_their_base_policy():
         "encoder_widths"]
 
 
+def test_cpu_pmask_masks_every_image_method_alike_and_not_the_blind_control():
+    """`cpu_pmask` is `cpu` with p-masking (Appendix D.3) for DP, DP (w/ depth) and H3DP, its
+    variants included; the blind control keeps its proprioception (a budget's options for a variant
+    name go on top of the variant's); nothing else differs from `cpu`."""
+    for policy in ("dp", "dp_depth", "h3dp", "h3dp-no-hierarchical", "dp-blind", "dp3"):
+        masked, plain = resolve("cpu_pmask", "metaworld", policy), resolve("cpu", "metaworld", policy)
+        expected = {"dp-blind": False, "dp3": None}.get(policy, True)
+        assert masked.policy_options.get("proprio_mask") == expected, policy
+        others = {k: v for k, v in masked.policy_options.items() if k != "proprio_mask"}
+        assert others == plain.policy_options and masked.train == plain.train and masked.eval == plain.eval
+        assert masked.budget == "cpu_pmask" and masked.hash() != plain.hash()
+    assert resolve("cpu_pmask", "adroit", "h3dp").policy_options["n_layers"] == 4  # the suite's still applies
+
+
 def test_config_hash_is_stable_and_sensitive():
     assert resolve("cpu", "metaworld", "dp").hash() == resolve("cpu", "metaworld", "dp").hash()
     assert resolve("cpu", "metaworld", "dp").hash() != resolve("cpu", "metaworld", "dp_depth").hash()
