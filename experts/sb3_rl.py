@@ -613,9 +613,11 @@ def _plot_curve(record: ExpertRecord, path: Path) -> None:
                   linestyle="--", label="training return")
         twin.set_ylabel("mean training return", color="tab:orange")
         lines = axis.get_lines() + twin.get_lines()
-        axis.legend(lines, [line.get_label() for line in lines], loc="lower right", fontsize=8)
+        # Above the axes: inside, it hid the points of a curve that stays low (Pen's SAC).
+        axis.legend(lines, [line.get_label() for line in lines], loc="lower center", bbox_to_anchor=(0.5, 1.1),
+                    ncol=2, fontsize=8, frameon=False)
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
+    figure.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(figure)
 
 
