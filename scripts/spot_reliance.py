@@ -47,7 +47,10 @@ def main() -> None:
                 probe = measure(policy, windows, PROBE, epoch=0, step=step)
                 print(f"{args.policy} {options or ''} step {step}: loss {probe.loss_true:.4f}, reliance "
                       f"{probe.reliance:+.3f} ± {probe.reliance_std:.3f}, condition's relative spread "
-                      f"{probe.feature_relative_std:.4f} ({time.perf_counter() - started:.0f} s)", flush=True)
+                      f"{probe.feature_relative_std:.4f}"
+                      + (f", by stage {' '.join(f'{r:+.2f}' for r in probe.reliance_by_stage)}"
+                         if probe.reliance_by_stage else "")
+                      + f" ({time.perf_counter() - started:.0f} s)", flush=True)
             if step == args.steps:
                 break
             policy.train()
