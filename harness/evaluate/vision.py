@@ -89,7 +89,7 @@ def _chunks(batch: dict, batch_size: int, device):
         yield {key: value[first:first + batch_size].to(device) for key, value in batch.items()}
 
 
-def _losses(loss_fn, batch: dict, batch_size: int, device) -> tuple:
+def denoising_errors(loss_fn, batch: dict, batch_size: int, device="cpu") -> tuple:
     """(per-sample errors, their timesteps or None) over the whole batch, chunk i with noise seed NOISE_SEED + i."""
     import torch
 
@@ -142,13 +142,13 @@ def measure(policy, windows: HeldOutWindows, config: VisionProbeConfig, epoch: i
                 for order in orders]
     try:
         with torch.no_grad(), torch.random.fork_rng(devices=devices):
-            true_errors, steps = _losses(policy.compute_loss, windows.batch, batch_size, device)
-            shuffled = [_losses(policy.compute_loss, batch, batch_size, device)[0] for batch in deranged]
+            true_errors, steps = denoising_errors(policy.compute_loss, windows.batch, batch_size, device)
+            shuffled = [denoising_errors(policy.compute_loss, batch, batch_size, device)[0] for batch in deranged]
             by_stage: tuple[float, ...] = ()
             stage = policy.denoising_stage(steps) if steps is not None else None
             if stage is not None:
-                staged_true, _ = _losses(policy.staged_loss, windows.batch, batch_size, device)
-                staged = [_losses(policy.staged_loss, batch, batch_size, device)[0] for batch in deranged]
+                staged_true, _ = denoising_errors(policy.staged_loss, windows.batch, batch_size, device)
+                staged = [denoising_errors(policy.staged_loss, batch, batch_size, device)[0] for batch in deranged]
                 by_stage = tuple(_relative_increase(staged_true[stage == k], [s[stage == k] for s in staged])[0]
                                  for k in range(int(stage.max()) + 1))
             feature_std, relative_std = _feature_spread(policy, windows.batch, batch_size, device)
