@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from harness.data.sampler import WindowSampler
+from harness.errors import run_reporting_errors
 from harness.runs import load_finished
 
 
@@ -41,4 +42,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_reporting_errors(main)

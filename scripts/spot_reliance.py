@@ -19,6 +19,7 @@ from pathlib import Path
 import torch
 
 from harness.budgets import parse_options, resolve
+from harness.errors import HarnessError, run_reporting_errors
 from harness.evaluate.vision import HeldOutWindows, measure
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the spot task is the tests' own
@@ -34,7 +35,12 @@ def main() -> None:
     parser.add_argument("--every", type=int, default=100, help="probe every this many steps")
     parser.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE", help="a policy option (repeatable)")
     args = parser.parse_args()
-    options = parse_options(args.option).get(args.policy, {})
+    if args.steps < 0 or args.every < 1:
+        raise HarnessError(f"--steps must be at least 0 and --every at least 1, got {args.steps} and {args.every}")
+    given = parse_options(args.option)
+    if set(given) - {args.policy}:
+        raise HarnessError(f"--option names {', '.join(sorted(set(given) - {args.policy}))}, not {args.policy}")
+    options = given.get(args.policy, {})
     with tempfile.TemporaryDirectory() as tmp:
         policy, _ = policy_and_windows(Path(tmp), args.policy, use_proprio=False, **options)
         windows = HeldOutWindows.from_dataset(write_spot_store(Path(tmp) / "spots.zarr"),
@@ -61,4 +67,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_reporting_errors(main)

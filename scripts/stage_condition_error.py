@@ -14,7 +14,7 @@ import argparse
 import torch
 
 from harness.data.demo_store import DemoDataset
-from harness.errors import HarnessError
+from harness.errors import HarnessError, run_reporting_errors
 from harness.evaluate.vision import HeldOutWindows, denoising_errors
 from harness.runs import dataset_location, load_finished
 
@@ -27,15 +27,15 @@ def main() -> None:
     record, policy = run.record, run.policy
     if record.vision_dataset is None or record.config.vision_probe is None:
         raise HarnessError(f"{args.run} has no vision probe (its budget sets none)")
+    if policy.denoising_stage(torch.zeros(1, dtype=torch.long)) is None:
+        raise HarnessError(f"{args.run}: its policy has one condition for every denoising step")
     held_out = DemoDataset(dataset_location(run.run_dir, record.vision_dataset))
     windows = HeldOutWindows.from_dataset(held_out, record.config.horizons, policy.obs_keys, record.config.vision_probe)
     batch_size = record.config.vision_probe.batch_size
     with torch.no_grad():
         final, steps = denoising_errors(policy.compute_loss, windows.batch, batch_size)
         own, _ = denoising_errors(policy.staged_loss, windows.batch, batch_size)
-    stage = policy.denoising_stage(steps) if steps is not None else None
-    if stage is None:
-        raise HarnessError(f"{args.run}: its policy has one condition for every denoising step")
+    stage = policy.denoising_stage(steps)
     for k in range(int(stage.max()) + 1):
         chosen = stage == k
         trained, used = float(final[chosen].mean()), float(own[chosen].mean())
@@ -44,4 +44,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_reporting_errors(main)
