@@ -13,13 +13,13 @@ pytestmark = [pytest.mark.sim, pytest.mark.slow]
 pytest.importorskip("gymnasium_robotics")
 pytest.importorskip("stable_baselines3")
 
-# Every expert the repository ships; Door and Hammer at least (Pen's is still in training, issue 32).
+# Every expert the repository ships: Door, Hammer and Pen (Pen's below the paper's, issue 32).
 SHIPPED = tuple(sorted(path.parent.name for path in
                        (provenance.REPO_ROOT / "experts" / "trained" / "adroit").glob("*/expert.json")))
 
 
-def test_door_and_hammer_are_shipped():
-    assert {"door", "hammer"} <= set(SHIPPED)
+def test_the_paper_tasks_experts_are_shipped():
+    assert {"door", "hammer", "pen"} <= set(SHIPPED)
 
 
 @pytest.fixture(autouse=True)
@@ -56,6 +56,24 @@ def test_a_shipped_expert_collects_successful_demos(suite, task, tmp_path):
     demos = DemoDataset(tmp_path / "demos.zarr")
     assert demos.n_episodes == 2 and demos.attrs["expert"] == "adroit-rl"
     assert demos.attrs["expert_successes"] == 2
+
+
+def test_screening_attempts_without_rendering_keeps_the_same_store(suite, tmp_path):
+    """Pen's expert (below one half measured) screens its attempts physics-only; the store is the one an
+    unscreened collection writes, episode for episode: rendering does not change the physics."""
+    from experts.sb3_rl import ExpertRecord, experts_root
+    from harness.data.collect import MeasuredSuccess, collect, screens_attempts
+    from harness.data.demo_store import DemoDataset
+
+    record = ExpertRecord.read(experts_root() / "adroit" / "pen" / "expert.json")
+    assert record.success < 0.5
+    results = {screen: collect(suite, "pen", episodes=2, seed=0, out=tmp_path / f"screen_{screen}.zarr",
+                               image_size=(48, 48), screen=screen, progress=False) for screen in (False, None)}
+    assert results[False].content_hash == results[None].content_hash
+    assert results[False].stats == results[None].stats and results[None].stats.attempts > 2
+    assert DemoDataset(tmp_path / "screen_None.zarr").attrs["expert_attempts"] == results[False].stats.attempts
+    assert screens_attempts(MeasuredSuccess(4, 50)) and not screens_attempts(MeasuredSuccess(42, 50))
+    assert not screens_attempts(None)
 
 
 def test_a_replaced_expert_file_is_refused_before_it_is_loaded(tmp_path, monkeypatch):

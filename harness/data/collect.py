@@ -93,6 +93,17 @@ SHORTFALL_PROBABILITY = 1e-3
 CONFIDENCE = 0.95
 # An expert without a measured success (scripted, motion-planned) gets this many attempts per demo.
 ATTEMPTS_PER_DEMO = 4
+# Below this measured success, each attempt first runs without rendering and only those that succeed are
+# run again rendered: physics does not depend on rendering, and a rendered step costs ~8x a physics-only
+# one (Adroit Pen, 48x48), so screening pays once more than about one attempt in eight fails; above one
+# half the saving is too small to count and every store keeps the one rendered pass it had.
+SCREEN_BELOW_SUCCESS = 0.5
+
+
+def screens_attempts(measured: MeasuredSuccess | None) -> bool:
+    """Whether collection screens attempts without rendering: for an expert whose measured success is
+    below SCREEN_BELOW_SUCCESS (an RL expert far from the paper's, Pen's)."""
+    return measured is not None and measured.successes < SCREEN_BELOW_SUCCESS * measured.episodes
 
 
 def attempts_allowed(demos: int, measured: MeasuredSuccess | None) -> int:
@@ -155,9 +166,17 @@ def _close(expert) -> None:
         close()
 
 
+def _succeeds(env, expert, episode_seed: int) -> bool:
+    expert.reset(seed=episode_seed)
+    return run_episode(env, expert.act, episode_seed).success
+
+
 def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, expert_name: str | None = None,
             overwrite: bool = False, image_size: tuple[int, int] | None = None, camera: str | None = None,
-            max_attempts: int | None = None, progress: bool = True) -> CollectResult:
+            max_attempts: int | None = None, screen: bool | None = None, progress: bool = True) -> CollectResult:
+    """Keep the first `episodes` successful episodes of demo seed `seed`'s layouts. `screen` (default: by
+    the expert's measured success, `screens_attempts`) runs each attempt without rendering first; the
+    rendered pass decides what is kept, so a store is the same with or without it (tested)."""
     suite.check_task(task)
     if episodes < 1:
         raise HarnessError(f"--episodes must be at least 1, got {episodes}")
@@ -173,11 +192,14 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
     started = time.perf_counter()
     image_size = tuple(image_size or native_image_size(suite.name))
     env = suite.make_env(task, image_size=image_size, camera=camera)
+    screen_env = None
     attrs = store_attrs(suite, task, env, image_size, expert=name, expert_kind=getattr(expert, "kind", "unknown"),
                         seed=seed, episode_seed_scheme=f"demo_episode_seed(seed, i) = seed * "
                                                        f"{seeding.EPISODES_PER_SEED} + i")
     stats = ExpertStats(task, 0, 0)
     try:
+        if screens_attempts(measured) if screen is None else screen:
+            screen_env = suite.make_env(task, render=False)
         with DemoWriter(out, attrs, overwrite=overwrite) as writer, \
                 tqdm(total=episodes, desc=f"collect {task}", unit="demo", disable=not progress) as bar:
             while writer.n_episodes < episodes:
@@ -187,10 +209,12 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
                     raise HarnessError(f"expert {name!r} succeeded in only {stats.successes}/{stats.attempts} "
                                        f"attempts on {task}{expected}; fewer than the {episodes} demos asked for")
                 episode_seed = seeding.demo_episode_seed(seed, stats.attempts)
-                expert.reset(seed=episode_seed)
-                episode = run_episode(env, expert.act, episode_seed, record=env.observation_keys)
                 stats.attempts += 1
-                if episode.success:
+                episode = None
+                if screen_env is None or _succeeds(screen_env, expert, episode_seed):
+                    expert.reset(seed=episode_seed)
+                    episode = run_episode(env, expert.act, episode_seed, record=env.observation_keys)
+                if episode is not None and episode.success:
                     stats.successes += 1
                     writer.add_episode(episode.arrays(), episode_seed)
                     bar.update(1)
@@ -199,6 +223,8 @@ def collect(suite: Suite, task: str, episodes: int, seed: int, out: Path, *, exp
             frames = writer.n_frames
     finally:
         env.close()
+        if screen_env is not None:
+            screen_env.close()
         _close(expert)
     return CollectResult(out, stats, content_hash, frames, time.perf_counter() - started)
 
@@ -212,11 +238,8 @@ def expert_success(suite: Suite, task: str, attempts: int, seed: int, *, expert_
     stats = ExpertStats(task, 0, 0, getattr(expert, "summary", getattr(expert, "kind", name)))
     try:
         for index in range(attempts):
-            episode_seed = seeding.demo_episode_seed(seed, index)
-            expert.reset(seed=episode_seed)
-            episode = run_episode(env, expert.act, episode_seed)
             stats.attempts += 1
-            stats.successes += int(episode.success)
+            stats.successes += int(_succeeds(env, expert, seeding.demo_episode_seed(seed, index)))
     finally:
         env.close()
         _close(expert)
