@@ -94,9 +94,9 @@ CONFIDENCE = 0.95
 # An expert without a measured success (scripted, motion-planned) gets this many attempts per demo.
 ATTEMPTS_PER_DEMO = 4
 # Below this measured success, each attempt first runs without rendering and only those that succeed are
-# run again rendered: physics does not depend on rendering, and a rendered step costs ~8x a physics-only
-# one (Adroit Pen, 48x48), so screening pays once more than about one attempt in eight fails; above one
-# half the saving is too small to count and every store keeps the one rendered pass it had.
+# run again rendered: physics does not depend on rendering, and a rendered Adroit attempt at 84x84 costs
+# ~5x a physics-only one, so Pen's expert (11% here) collects 4.9x faster (bench/collect_screening.py);
+# above one half the saving is small, and every such store keeps the one rendered pass it had.
 SCREEN_BELOW_SUCCESS = 0.5
 
 
