@@ -276,6 +276,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     out, data = Path(args.out), Path(args.data)
     print(f"{len(jobs)} runs: suites {','.join(s.name for s in suites) or '(none)'}; policies {','.join(policies)}; "
           f"seeds {seeds}; budget {budget}; backend {backend.name}; results in {out}")
+    # Which tasks, per suite: a suite's paper tasks without an expert or assets here are among `skipped`.
+    print("tasks: " + "; ".join(f"{suite} {','.join(names)}" for suite, names in tasks.items() if names))
     if args.dry_run:
         print("\n".join(grid.describe(plan, out, data, resources.train.gpus)))
         return 0

@@ -282,6 +282,11 @@ def test_dry_run_knows_the_length_of_demos_that_run_to_the_cap(tmp_path, monkeyp
     out = capsys.readouterr().out
     # 30 demos x 200 steps (every Adroit episode runs to its cap) = 94 batches of 64, x 20 epochs.
     assert "1,880 steps each" in out and "guessing" not in out
+    assert "\ntasks: adroit door\n" in out
+    # On the shipped experts every one of the paper's Adroit tasks is planned (Relocate is not the paper's).
+    assert main(["run", "--suite", "adroit", "--policies", "dp", "--budget", "cpu", "--dry-run",
+                 "--out", str(tmp_path / "runs"), "--data", str(tmp_path / "data")]) == 0
+    assert "\ntasks: adroit door,hammer,pen\n" in capsys.readouterr().out
     assert not (tmp_path / "runs").exists() and not (tmp_path / "data").exists()
 
 
