@@ -129,9 +129,11 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     output = proc.communicate(timeout=120)[0]
     # The headline command plans the paper's Table 1 methods and the blind control: 5 policies x 3 seeds
     # x (21 Meta-World tasks + ManiSkill's PickCube and PegInsertionSide at two success levels + Adroit's
-    # Door and Hammer, whose experts are shipped).
-    assert proc.returncode == 0 and "390 training jobs" in output and "suites adroit,maniskill,metaworld" in output, \
+    # Door, Hammer and Pen, whose experts are shipped).
+    assert proc.returncode == 0 and "405 training jobs" in output and "suites adroit,maniskill,metaworld" in output, \
         output
+    assert "\ntasks: adroit door,hammer,pen; maniskill PegInsertionSide-grasp,PegInsertionSide-align,PickCube; " \
+           "metaworld basketball," in output
     # no demos yet: the step count is a guess, and says so
     assert "steps a job (mean " in output and "(guessing 100 frames a demo until its demos exist)" in output
     assert output.startswith("policies: h3dp,dp,dp_depth,dp3,dp-blind (default: the paper's Table 1 methods and "
@@ -141,8 +143,8 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     assert "skipped: task maniskill/TurnFaucet: " in output  # its assets (an online download), or its expert
     # Suites outside the paper are run by name, never by `--suite all`.
     assert "skipped: suite robosuite: not a benchmark of the paper; run it by name (--suite robosuite)" in output
-    # Adroit's Door and Hammer experts are shipped; Pen's is not yet, and its task says so.
-    assert "skipped: task adroit/pen: no trained RL expert for adroit/pen" in output
+    # Every Adroit task of the paper has a shipped expert: none is skipped.
+    assert "skipped: task adroit/" not in output
     assert not (tmp_path / "none").exists()
     # A fresh results root estimates from the repository's committed records of the same policy and budget.
     proc = harness("run", "--suite", "metaworld", "--tasks", "button-press-topdown", "--policies", "dp",
