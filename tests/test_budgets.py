@@ -62,6 +62,23 @@ def test_cpu_pmask_masks_every_image_method_alike_and_not_the_blind_control():
     assert resolve("cpu_pmask", "adroit", "h3dp").policy_options["n_layers"] == 4  # the suite's still applies
 
 
+def test_cpu_pmask_x3_is_cpu_pmask_three_times_as_long_in_every_suite():
+    """The same models, masks and evaluations as `cpu_pmask`, 3x the epochs (10 evaluations still) and
+    the vision probe every 5 epochs."""
+    import dataclasses
+
+    for suite in ("metaworld", "maniskill", "robosuite", "adroit"):
+        for policy in ("dp", "h3dp", "dp-blind"):
+            longer, short = resolve("cpu_pmask_x3", suite, policy), resolve("cpu_pmask", suite, policy)
+            assert longer.train.epochs == 3 * short.train.epochs, suite
+            assert longer.train.epochs // longer.train.eval_every_epochs == 10, suite
+            assert longer.policy_options == short.policy_options and longer.eval == short.eval
+            assert longer.vision_probe.every_epochs == 5
+            unchanged = ("epochs", "eval_every_epochs", "checkpoint_every_epochs")
+            assert {k: v for k, v in dataclasses.asdict(longer.train).items() if k not in unchanged} == \
+                   {k: v for k, v in dataclasses.asdict(short.train).items() if k not in unchanged}
+
+
 def test_config_hash_is_stable_and_sensitive():
     assert resolve("cpu", "metaworld", "dp").hash() == resolve("cpu", "metaworld", "dp").hash()
     assert resolve("cpu", "metaworld", "dp").hash() != resolve("cpu", "metaworld", "dp_depth").hash()
