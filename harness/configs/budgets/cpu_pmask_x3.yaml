@@ -12,6 +12,9 @@ defaults:
     eval_every_epochs: 15
     checkpoint_every_epochs: 5
   vision_probe: {every_epochs: 5}
+  # CARP trains in two phases (cpu: 10 + 50 epochs); both 3x.
+  policy_train:
+    carp: {phases: [{name: tokenizer, epochs: 30}, {name: policy, epochs: 150}]}
 suites:
   maniskill:
     train: {epochs: 120, eval_every_epochs: 12, checkpoint_every_epochs: 4}
