@@ -401,11 +401,11 @@ class ExpertFolder:
     replay_buffer = property(lambda self: self.path / "replay_buffer.pkl")
     lock = property(lambda self: self.path / ".lock")
 
-    def read_json(self, path: Path, what: str) -> dict[str, Any]:
+    def read_json(self, path: Path, what: str, fix: str = "pass --restart to train afresh") -> dict[str, Any]:
         try:
             return json.loads(path.read_text())
         except (OSError, ValueError) as exc:
-            raise HarnessError(f"{path} ({what}) is unreadable ({exc}); pass --restart to train afresh") from exc
+            raise HarnessError(f"{path} ({what}) is unreadable ({exc}); {fix}") from exc
 
 
 def _check_folder(folder: ExpertFolder, config: RLTrainingConfig, identity: dict[str, Any],

@@ -33,11 +33,15 @@ class Training:
         go on past its expert: the checkpoint's curve is the longer), else from expert.json. Only the curve
         is read: a record from before files were hashed still plots."""
         folder = ExpertFolder(path)
+        unplottable = "it cannot be plotted"  # read_json's default advice is the trainer's (--restart)
         if folder.state.exists():
-            values = folder.read_json(folder.state, "an RL training's checkpoint").get("state", {})
+            values = folder.read_json(folder.state, "an RL training's checkpoint", unplottable)
+            values = values.get("state") if isinstance(values, dict) else None
+            values = values if isinstance(values, dict) else {}
             where, points, seconds, finished = folder.state, values.get("curve"), values.get("seconds"), False
         elif folder.record.exists():
-            values = folder.read_json(folder.record, "an RL expert's record")
+            values = folder.read_json(folder.record, "an RL expert's record", unplottable)
+            values = values if isinstance(values, dict) else {}
             where, points = folder.record, values.get("success_curve")
             seconds, finished = values.get("train_seconds"), bool(values.get("finished"))
         else:

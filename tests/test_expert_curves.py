@@ -46,4 +46,12 @@ def test_bad_input_is_one_error_line(tmp_path):
         done = _run(*args)
         assert done.returncode == 2 and done.stderr.strip().splitlines() == [done.stderr.strip()], done.stderr
         assert done.stderr.startswith("error: ") and message in done.stderr
+    # An unreadable or malformed record is one error line too, without the trainer's --restart advice.
+    for text, message in (("{not json", "is unreadable"), ("[1, 2]", "has no success curve")):
+        broken = tmp_path / "broken"
+        broken.mkdir(exist_ok=True)
+        (broken / "checkpoint.json").write_text(text)
+        done = _run("--out", str(tmp_path / "x.png"), f"A={broken}")
+        assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert message in done.stderr and "--restart" not in done.stderr
     assert not (tmp_path / "x.png").exists()
