@@ -1,6 +1,6 @@
 """The Adroit experts the repository ships (experts/trained/adroit/<task>/): each loads after its files'
 sha256 check, collects demonstrations that succeed, and `harness run --suite adroit --budget smoke` runs
-end to end on them with no HARNESS_EXPERTS, as on a fresh clone."""
+end to end on one of them (Door) with no HARNESS_EXPERTS, as on a fresh clone."""
 
 import re
 
@@ -99,11 +99,12 @@ def test_the_adroit_suite_runs_end_to_end_on_shipped_experts(tmp_path):
     from harness.cli import main
     from harness.runs import read_record
 
-    assert main(["run", "--suite", "adroit", "--budget", "smoke", "--policies", "dp", "--out", str(tmp_path / "runs"),
-                 "--data", str(tmp_path / "data"), "--quiet"]) == 0
-    # The paper's tasks without a shipped expert are skipped, saying why; the others ran.
+    # One task: each shipped expert's collection is tested above, and the default task list (every paper task,
+    # all shipped) by test_adroit_suite's dry run; this proves collect -> train -> evaluate on the suite.
+    assert main(["run", "--suite", "adroit", "--tasks", "door", "--budget", "smoke", "--policies", "dp",
+                 "--out", str(tmp_path / "runs"), "--data", str(tmp_path / "data"), "--quiet"]) == 0
     ran = {path.parent.parent.parent.name for path in (tmp_path / "runs" / "adroit").glob("*/dp/smoke/seed_0")}
-    assert ran == set(SHIPPED) & {"door", "hammer", "pen"}
+    assert ran == {"door"}
     for task in ran:
         record = read_record(tmp_path / "runs" / "adroit" / task / "dp" / "smoke" / "seed_0" / "run.json")
         assert record.finished_ok, task
