@@ -160,8 +160,11 @@ def test_carp_and_dp_dinov2_train_and_evaluate_through_harness_run(smoke_run, tm
     assert main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "dp_dinov2", "--out", str(out),
                  "--data", data, "--quiet"]) == 2
     assert "weights=random" in capsys.readouterr().err
+    # One 14-px patch a frame: ViT-S's training cost grows with its tokens (3 x 3 patches at smoke's 42 px made
+    # this test 2.5 min); other sizes are tested in test_dp_dinov2.py.
     assert main(["run", "--suite", "smoke", "--budget", "smoke", "--policies", "carp,dp_dinov2",
-                 "--option", "dp_dinov2.weights=random", "--out", str(out), "--data", data, "--quiet"]) == 0
+                 "--option", "dp_dinov2.weights=random", "--option", "dp_dinov2.input_size=14",
+                 "--out", str(out), "--data", data, "--quiet"]) == 0
     runs = out / "smoke" / "button-press-topdown"
     carp = json.loads((runs / "carp" / "smoke" / "seed_0" / "run.json").read_text())
     dino = json.loads((runs / "dp_dinov2" / "smoke" / "seed_0" / "run.json").read_text())
@@ -171,8 +174,9 @@ def test_carp_and_dp_dinov2_train_and_evaluate_through_harness_run(smoke_run, tm
     assert phases == ["tokenizer"] * 2 + ["policy"] * 10
     assert dino["policy_provenance"]["encoder_weights"] == "random"
     assert dino["config"]["policy_options"]["weights"] == "random"
+    assert dino["config"]["policy_options"]["input_size"] == 14
     table = (out / "report" / "per_task_smoke.md").read_text()
-    assert "DP-DINOv2 (random init) [ours, smoke]" in table and "CARP [ours, smoke]" in table
+    assert "DP-DINOv2 (random init, input_size=14) [ours, smoke]" in table and "CARP [ours, smoke]" in table
 
 
 def test_report_writes_every_table_and_the_latex_compiles(smoke_run, tmp_path):
