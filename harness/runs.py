@@ -226,6 +226,9 @@ class RunTimings:
     # and the work an interruption threw away. None where a history row predates the fields.
     work_seconds: float | None = None
     work_cpu_seconds: float | None = None
+    # The wall seconds of that work, each second once: with `eval.overlap` an evaluation runs beside the
+    # epochs, so work_seconds counts its time twice. None in records older than the field.
+    work_wall_seconds: float | None = None
 
     @staticmethod
     def work_of(costs: list[float | None]) -> float | None:

@@ -1,6 +1,9 @@
 """The paper's tables as report targets: rows filled from our runs, the paper's numbers beside them,
 "—" where no run, and `Δ paper` computed on the tasks both have."""
 
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -113,13 +116,21 @@ def test_the_cost_table_sums_each_rows_runs_and_says_which_it_could_not_measure(
     from harness.runs import RunTimings
 
     class Record:
-        def __init__(self, timings, resumed, finished="2026-12-18T10:20:00+00:00"):
+        def __init__(self, timings, resumed, finished="2026-12-18T10:20:00+00:00", overlap=False):
             self.timings, self.resumed_at_epochs = timings, [5] if resumed else []
             self.started, self.finished = "2026-12-18T10:00:00+00:00", finished
+            self.config = SimpleNamespace(eval=SimpleNamespace(overlap=overlap))
 
     whole = RunTimings(1800.0, 100, 0.0, True, 3000.0, work_seconds=1500.0, work_cpu_seconds=2900.0)
     old_once = RunTimings(1200.0, 100, 0.0, True)  # older than the CPU and work fields, never resumed
     assert run_cost(Record(whole, resumed=True)) == {"wall_seconds": 1500.0, "cpu_seconds": 2900.0}
+    # Evaluations beside the epochs (`eval.overlap`): the summed work counts them twice. The work's own wall
+    # clock stands where recorded; in a record older than it, the one session's time, else nothing.
+    beside = RunTimings(1200.0, 100, 0.0, True, 3000.0, work_seconds=1500.0, work_cpu_seconds=2900.0)
+    clocked = dataclasses.replace(beside, work_wall_seconds=950.0)
+    assert run_cost(Record(clocked, resumed=True, overlap=True))["wall_seconds"] == 950.0
+    assert run_cost(Record(beside, resumed=False, overlap=True)) == {"wall_seconds": 1200.0, "cpu_seconds": 2900.0}
+    assert np.isnan(run_cost(Record(beside, resumed=True, overlap=True))["wall_seconds"])
     assert run_cost(Record(old_once, resumed=False))["wall_seconds"] == 1200.0
     assert all(np.isnan(v) for v in run_cost(Record(old_once, resumed=True)).values())  # its first session is unknown
     # A record from before `resumed_at_epochs` names no resume: its start and finish tell.

@@ -293,6 +293,7 @@ def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
     assert timings["work_cpu_seconds"] == pytest.approx(sum(r["cpu_seconds"] for r in evaluations + epochs + probes))
     assert 0.9 * children < timings["work_cpu_seconds"] <= recorded
     assert 0 < timings["work_seconds"] <= timings["seconds_this_session"]
+    assert 0 < timings["work_wall_seconds"] <= timings["seconds_this_session"]
 
 
 def test_sigterm_marks_the_run_interrupted_and_leaves_no_worker_processes(smoke_run, tmp_path):

@@ -143,6 +143,42 @@ def test_a_checkpoint_written_while_its_evaluation_ran_is_evaluated_again_on_res
     assert [row.epoch for row in state.eval_history] == [0, 2, 4, 5]
 
 
+def test_the_work_wall_time_counts_an_overlapping_evaluation_once_and_adds_up_over_sessions(setup):
+    """An evaluation beside the epochs (`eval.overlap`) reports its own seconds; summing them with the epochs'
+    counts that time twice. The run's wall time of work is fit()'s clock, kept in each checkpoint and
+    carried over a resume; work after the last checkpoint, lost to the crash, is not in it."""
+    import time
+
+    make_trainer, tmp_path = setup
+    hour = EvalResult(0.5, seconds=3600.0)  # as an evaluation that ran an hour beside training would report
+
+    def crash_after_three(epoch):
+        if epoch == 3:
+            raise Crash()
+
+    first = make_trainer(lambda policy, epoch: hour, crash_after_three)
+    started = time.perf_counter()
+    with pytest.raises(Crash):
+        first.fit()
+    first_session = time.perf_counter() - started
+    run_dir = RunDir.of(tmp_path / "runs", RunIdentity("s", "t", "dp", "smoke", 0))
+    at_crash = torch.load(run_dir.checkpoint, weights_only=False)["work_wall_seconds"]
+    assert 0 < at_crash <= first_session
+    resumed = make_trainer(lambda policy, epoch: hour)
+    started = time.perf_counter()
+    state = resumed.fit()
+    second_session = time.perf_counter() - started
+    assert at_crash < state.work_wall_seconds <= at_crash + second_session
+    summed = sum(row.seconds for row in state.train_history) + sum(row.result.seconds for row in state.eval_history)
+    assert summed > 3 * 3600 > state.work_wall_seconds
+    # A checkpoint older than the field: the run's wall time of work is not known.
+    payload = torch.load(run_dir.checkpoint, weights_only=False)
+    del payload["work_wall_seconds"]
+    payload["epoch"] = 4
+    torch.save(payload, run_dir.checkpoint)
+    assert make_trainer(lambda policy, epoch: hour).fit().work_wall_seconds is None
+
+
 def test_unreadable_checkpoint_is_a_clear_error(setup):
     from harness.errors import HarnessError
 

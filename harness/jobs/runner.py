@@ -292,7 +292,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
         work = [*state.train_history, *(row.result for row in state.eval_history), *state.vision_history]
         record.timings = RunTimings(time.perf_counter() - started, state.step, trainer.data_wait_share(), in_memory,
                                     _cpu_seconds() - cpu_started, RunTimings.work_of([w.seconds for w in work]),
-                                    RunTimings.work_of([w.cpu_seconds for w in work]))
+                                    RunTimings.work_of([w.cpu_seconds for w in work]), state.work_wall_seconds)
         record.weights = str(run_dir.weights)
         run_dir.write_record(record)
     except KeyboardInterrupt as exc:

@@ -37,10 +37,12 @@ def paper_rows(runs: pd.DataFrame) -> pd.DataFrame:
         "success_mean": table.success_rate.astype(float),
         "success_std": np.nan, "n_seeds": 3, "untrained_mean": np.nan, "current_code": True})
 
-COST_NOTE = ("\nFinished runs, one per seed (failed, interrupted and repeated runs are not counted). Per run: its "
-             "training epochs and evaluations summed over every session that ran them (set-up and work lost to an "
-             "interruption left out); for a record older than those fields, its one session, set-up included, if "
-             "it ran in one. CPU: the run's process and its evaluation workers.\n")
+COST_NOTE = ("\nFinished runs, one per seed (failed, interrupted and repeated runs are not counted). Per run: the "
+             "wall clock of its training, probes and evaluations (an evaluation beside the epochs counted once) "
+             "over every session that ran them (set-up and work lost to an interruption left out); for a record "
+             "older than that field, its epochs' and evaluations' seconds summed where they did not overlap, else "
+             "its one session, set-up included, if it ran in one. CPU: the run's process and its evaluation "
+             "workers, summed likewise.\n")
 
 
 def cost_table(runs: pd.DataFrame, suite: str) -> pd.DataFrame:

@@ -100,6 +100,10 @@ class TrainState:
     train_history: list[EpochRow] | None = None
     eval_history: list[Evaluation] | None = None
     vision_history: list[VisionReliance] | None = None
+    # Wall seconds of fit() up to the last checkpoint, over every session: training, probes and the waits
+    # for evaluations, each once (an `eval.overlap` evaluation runs beside the epochs). None when resumed
+    # from a checkpoint older than the field.
+    work_wall_seconds: float | None = 0.0
 
 
 class PendingEvaluation(Protocol):
@@ -158,6 +162,7 @@ class Trainer:
         self.resumed_at_epoch: int | None = None  # set by fit(): the epoch its checkpoint had reached
         # The evaluation handed to `evaluate` and not yet recorded: (epoch, step, its line's note, it).
         self._pending: tuple[int, int, str, EvalResult | PendingEvaluation] | None = None
+        self._fit_started = time.perf_counter()  # fit() restarts it; a checkpoint adds what ran since
 
     def _start_phase(self, index: int) -> None:
         """A fresh optimiser and LR schedule over the phase's parameters."""
@@ -199,6 +204,7 @@ class Trainer:
             "train_history": [row.to_json() for row in self.state.train_history],
             "eval_history": [row.to_json() for row in self.state.eval_history],
             "vision_history": [dataclasses.asdict(v) for v in self.state.vision_history],
+            "work_wall_seconds": self._work_wall_now(),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
                     "loader": self.loader.generator.get_state(),
                     "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
@@ -246,8 +252,15 @@ class Trainer:
                   for row in payload.get("vision_history", [])]
         train = [EpochRow.from_json(row, f"{path}: train_history") for row in payload["train_history"]]
         evaluations = [Evaluation.from_json(row, f"{path}: eval_history") for row in payload["eval_history"]]
-        self.state = TrainState(payload["epoch"], payload["step"], train, evaluations, vision)
+        self.state = TrainState(payload["epoch"], payload["step"], train, evaluations, vision,
+                                payload.get("work_wall_seconds"))
         return True
+
+    def _work_wall_now(self) -> float | None:
+        """This run's wall seconds of work so far: its checkpoint's, plus this session's fit() so far."""
+        if self.state.work_wall_seconds is None:
+            return None
+        return self.state.work_wall_seconds + time.perf_counter() - self._fit_started
 
     # --- the loop -----------------------------------------------------------------------------
     def _train_epoch(self, bar) -> dict[str, float]:
@@ -313,6 +326,7 @@ class Trainer:
 
     def fit(self) -> TrainState:
         resumed = self.load()
+        self._fit_started = time.perf_counter()
         self.resumed_at_epoch = self.state.epoch if resumed else None
         done_epochs = {row.epoch for row in self.state.eval_history}
         probed_epochs = {probe.epoch for probe in self.state.vision_history}
@@ -362,6 +376,8 @@ class Trainer:
             if self._pending is not None:  # the last evaluation, still running beside the last epochs
                 self._collect(wait=True)
                 self.save()
+        self.state.work_wall_seconds = self._work_wall_now()
+        self._fit_started = time.perf_counter()
         self.logger.close()
         return self.state
 
