@@ -26,6 +26,7 @@ import json
 import os
 import traceback
 from dataclasses import dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -235,6 +236,34 @@ class RunTimings:
         """The sum of the seconds of the rows of the training, evaluation and vision histories; None
         when a row predates them."""
         return None if any(v is None for v in costs) else float(sum(costs))
+
+
+# A run's record is stamped `started` just before its timer starts: a one-session run's start and
+# finish lie no further apart than its session's seconds and this.
+ONE_SESSION_SLACK_SECONDS = 60
+
+
+def work_cost(record) -> tuple[float | None, float | None]:
+    """A finished run's (wall, CPU) seconds over all its sessions: its recorded work (training and
+    evaluations), else, for a record older than that field that ran in one session, that session's
+    (set-up included); None where neither is known. One session: no resume recorded, and its start
+    and finish no further apart than that session's time and some set-up (records from before
+    `resumed_at_epochs` name no resume).
+
+    Wall time is the work's wall clock (`work_wall_seconds`). A record older than that field has only
+    the sum of its epochs' and evaluations' seconds, which is the wall time only where evaluations did
+    not run beside the epochs (`eval.overlap` off); with overlap, its one session's time stands in."""
+    timings = record.timings
+    if timings is None:
+        return None, None
+    span = ((datetime.fromisoformat(record.finished) - datetime.fromisoformat(record.started)).total_seconds()
+            if record.started and record.finished else float("inf"))  # no times: not known to be one session
+    one_session = not record.resumed_at_epochs and span <= timings.seconds_this_session + ONE_SESSION_SLACK_SECONDS
+    summed_wall = None if record.config.eval.overlap else timings.work_seconds
+    wall = timings.work_wall_seconds if timings.work_wall_seconds is not None else summed_wall
+    return tuple(work if work is not None else session if one_session else None
+                 for work, session in ((wall, timings.seconds_this_session),
+                                       (timings.work_cpu_seconds, timings.cpu_seconds_this_session)))
 
 
 @dataclass

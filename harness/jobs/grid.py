@@ -18,8 +18,7 @@ from typing import Any
 from harness.budgets import RunConfig
 from harness.jobs.runner import demo_path, held_out_config
 from harness.provenance import REPO_ROOT
-from harness.report.load import run_cost
-from harness.runs import RunDir, RunIdentity, finished_records, read_record
+from harness.runs import RunDir, RunIdentity, finished_records, read_record, work_cost
 from harness.suites.base import Suite
 
 # Mean frames of an expert demonstration when no demo store is cached yet (Meta-World's scripted
@@ -112,13 +111,13 @@ COMMITTED_RUNS = REPO_ROOT / "results" / "runs"
 
 def measured_seconds_per_step(root: Path) -> dict[tuple[str, str], list[float]]:
     """Per (policy, budget), the wall seconds per optimiser step of each finished run under `root`
-    (its work over every session where known, harness.report.load.run_cost, else its last session)."""
+    (its work over every session where known, harness.runs.work_cost, else its last session)."""
     measured: dict[tuple[str, str], list[float]] = defaultdict(list)
     for record, _ in finished_records(root) if Path(root).exists() else []:
         timings = record.timings
         if timings is not None and timings.steps:
-            wall = run_cost(record)["wall_seconds"]
-            seconds = timings.seconds_this_session if math.isnan(wall) else wall
+            wall, _ = work_cost(record)
+            seconds = timings.seconds_this_session if wall is None else wall
             measured[(record.identity.policy, record.identity.budget)].append(seconds / timings.steps)
     return measured
 

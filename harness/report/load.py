@@ -7,7 +7,6 @@ import functools
 import json
 import math
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -17,11 +16,7 @@ from harness import provenance, registry
 from harness.budgets import base_policy, resolve
 from harness.errors import HarnessError
 from harness.provenance import REPO_ROOT
-from harness.runs import run_records
-
-# A run's record is stamped `started` just before its timer starts: a one-session run's start and
-# finish lie no further apart than its session's seconds and this.
-ONE_SESSION_SLACK_SECONDS = 60
+from harness.runs import run_records, work_cost
 
 
 def provenance_note(policy_provenance: dict) -> str:
@@ -221,29 +216,10 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
 
 
 def run_cost(record) -> dict[str, float]:
-    """A finished run's wall and CPU seconds over all its sessions: its recorded work (training and
-    evaluations), else, for a record older than that field that ran in one session, that session's
-    (set-up included); NaN where neither is known. One session: no resume recorded, and its start
-    and finish no further apart than that session's time and some set-up (records from before
-    `resumed_at_epochs` name no resume).
-
-    Wall time is the work's wall clock (`work_wall_seconds`). A record older than that field has only
-    the sum of its epochs' and evaluations' seconds, which is the wall time only where evaluations did
-    not run beside the epochs (`eval.overlap` off); with overlap, its one session's time stands in."""
-    timings = record.timings
-    if timings is None:
-        return {"wall_seconds": np.nan, "cpu_seconds": np.nan}
-    span = ((datetime.fromisoformat(record.finished) - datetime.fromisoformat(record.started)).total_seconds()
-            if record.started and record.finished else float("inf"))  # no times: not known to be one session
-    one_session = not record.resumed_at_epochs and span <= timings.seconds_this_session + ONE_SESSION_SLACK_SECONDS
-    summed_wall = None if record.config.eval.overlap else timings.work_seconds
-    wall = timings.work_wall_seconds if timings.work_wall_seconds is not None else summed_wall
-    cost = {}
-    for key, work, session in (("wall_seconds", wall, timings.seconds_this_session),
-                               ("cpu_seconds", timings.work_cpu_seconds, timings.cpu_seconds_this_session)):
-        value = work if work is not None else session if one_session else None
-        cost[key] = np.nan if value is None else value
-    return cost
+    """A finished run's wall and CPU seconds over all its sessions (harness.runs.work_cost), NaN where
+    not known."""
+    return {key: np.nan if value is None else value
+            for key, value in zip(("wall_seconds", "cpu_seconds"), work_cost(record), strict=True)}
 
 
 def _latest_of_repeated_seeds(frame: pd.DataFrame) -> pd.DataFrame:

@@ -100,9 +100,9 @@ class TrainState:
     train_history: list[EpochRow] | None = None
     eval_history: list[Evaluation] | None = None
     vision_history: list[VisionReliance] | None = None
-    # Wall seconds of fit() up to the last checkpoint, over every session: training, probes and the waits
-    # for evaluations, each once (an `eval.overlap` evaluation runs beside the epochs). None when resumed
-    # from a checkpoint older than the field.
+    # Wall seconds of fit() over every session, up to the last checkpoint (or fit()'s end): training, probes
+    # and the waits for evaluations, each once (an `eval.overlap` evaluation runs beside the epochs). None
+    # when resumed from a checkpoint older than the field.
     work_wall_seconds: float | None = 0.0
 
 
@@ -162,7 +162,7 @@ class Trainer:
         self.resumed_at_epoch: int | None = None  # set by fit(): the epoch its checkpoint had reached
         # The evaluation handed to `evaluate` and not yet recorded: (epoch, step, its line's note, it).
         self._pending: tuple[int, int, str, EvalResult | PendingEvaluation] | None = None
-        self._fit_started = time.perf_counter()  # fit() restarts it; a checkpoint adds what ran since
+        self._clock = time.perf_counter()  # since the last tick of work_wall_seconds (fit() restarts it)
 
     def _start_phase(self, index: int) -> None:
         """A fresh optimiser and LR schedule over the phase's parameters."""
@@ -204,7 +204,7 @@ class Trainer:
             "train_history": [row.to_json() for row in self.state.train_history],
             "eval_history": [row.to_json() for row in self.state.eval_history],
             "vision_history": [dataclasses.asdict(v) for v in self.state.vision_history],
-            "work_wall_seconds": self._work_wall_now(),
+            "work_wall_seconds": self._tick_work_wall(),
             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
                     "loader": self.loader.generator.get_state(),
                     "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
@@ -256,11 +256,13 @@ class Trainer:
                                 payload.get("work_wall_seconds"))
         return True
 
-    def _work_wall_now(self) -> float | None:
-        """This run's wall seconds of work so far: its checkpoint's, plus this session's fit() so far."""
-        if self.state.work_wall_seconds is None:
-            return None
-        return self.state.work_wall_seconds + time.perf_counter() - self._fit_started
+    def _tick_work_wall(self) -> float | None:
+        """Add the wall time since the last tick to the run's work and return it (None: not known)."""
+        now = time.perf_counter()
+        if self.state.work_wall_seconds is not None:
+            self.state.work_wall_seconds += now - self._clock
+        self._clock = now
+        return self.state.work_wall_seconds
 
     # --- the loop -----------------------------------------------------------------------------
     def _train_epoch(self, bar) -> dict[str, float]:
@@ -326,7 +328,7 @@ class Trainer:
 
     def fit(self) -> TrainState:
         resumed = self.load()
-        self._fit_started = time.perf_counter()
+        self._clock = time.perf_counter()
         self.resumed_at_epoch = self.state.epoch if resumed else None
         done_epochs = {row.epoch for row in self.state.eval_history}
         probed_epochs = {probe.epoch for probe in self.state.vision_history}
@@ -376,8 +378,7 @@ class Trainer:
             if self._pending is not None:  # the last evaluation, still running beside the last epochs
                 self._collect(wait=True)
                 self.save()
-        self.state.work_wall_seconds = self._work_wall_now()
-        self._fit_started = time.perf_counter()
+        self._tick_work_wall()
         self.logger.close()
         return self.state
 
