@@ -355,6 +355,23 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from harness.runs import export_records, plan_export
+
+    plan = plan_export(Path(args.runs), Path(args.into))
+    if not args.dry_run:
+        ensure_output_dir(Path(args.into), "--into")
+        export_records(plan)
+    copied = "would copy" if args.dry_run else "copied"
+    for run in plan.runs:
+        print(f"{copied} {len(run.files)} file(s): {run.destination}" if run.files else f"unchanged: {run.destination}")
+    for identity, status in plan.left_out:
+        print(f"left out ({status}): {identity.relative_path}")
+    print(f"{sum(1 for run in plan.runs if run.files)} of {len(plan.runs)} finished runs {copied} into {args.into}; "
+          f"`harness report --runs {args.into}` reads them (no weights: `harness eval` needs the run's own folder)")
+    return 0
+
+
 def _add_import_options(p: argparse.ArgumentParser) -> None:
     """What every importer of recorded demonstrations takes besides its file."""
     p.add_argument("--out", required=True, help="output directory (a .zarr store)")
@@ -521,6 +538,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=_count(1, 100_000), default=64, help="observation windows from the run's demos")
     p.add_argument("--out", help="output directory (default: RUN/analysis)")
     p.set_defaults(func=cmd_analyze_spectrum)
+
+    p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs and "
+                       "re-evaluations; never weights) into a folder to commit, laid out as a results store")
+    p.add_argument("--runs", default="runs", help="a results store (default: runs)")
+    p.add_argument("--into", required=True, help="the folder to copy into, e.g. results/<study>; a file already "
+                   "there that differs is an error, and nothing is copied")
+    p.add_argument("--dry-run", action="store_true", help="list what would be copied, write nothing")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("report", help="tables (LaTeX, Markdown, CSV) and figures from finished runs")
     p.add_argument("--runs", default="runs")

@@ -15,8 +15,9 @@
         analysis/            `harness analyze spectrum` output
         tensorboard/, wandb/ the optional logger's files
 
-The runner writes records, `harness eval`, the spectrum analysis and the report read them, and
-nothing else knows a file name of a run directory.
+The runner writes records, `harness eval`, the spectrum analysis and the report read them,
+`harness export` copies a finished run's small files (`RunDir.record_files`) to a folder to commit,
+and nothing else knows a file name of a run directory.
 """
 
 from __future__ import annotations
@@ -24,13 +25,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import traceback
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from harness.atomic import now, write_json_atomic
+from harness.atomic import now, write_atomic, write_json_atomic
 from harness.budgets import RunConfig
 from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping
@@ -48,6 +50,11 @@ class RunIdentity:
     policy: str  # a registered policy or an ablation variant
     budget: str
     seed: int
+
+    @property
+    def relative_path(self) -> Path:
+        """Where the run lies in a results store (RunDir.of)."""
+        return Path(self.suite, self.task, self.policy, self.budget, f"seed_{self.seed}")
 
     def __post_init__(self):
         for what in ("suite", "task", "policy", "budget"):
@@ -382,8 +389,7 @@ class RunDir:
 
     @classmethod
     def of(cls, root: Path, identity: RunIdentity) -> RunDir:
-        return cls(Path(root) / identity.suite / identity.task / identity.policy / identity.budget
-                   / f"seed_{identity.seed}")
+        return cls(Path(root) / identity.relative_path)
 
     def evaluations(self) -> list[Evaluation]:
         """The evaluations during training (eval.jsonl; empty before the first)."""
@@ -394,6 +400,13 @@ class RunDir:
         """The training epochs so far (train.jsonl; empty before the first)."""
         return [EpochRow.from_json(row, f"{self.train_log}: line {i + 1}")
                 for i, row in enumerate(read_jsonl(self.train_log))]
+
+    def record_files(self) -> list[Path]:
+        """The files that describe the run and are small enough to commit: its logs, its
+        re-evaluations and run.json, last (a copy cut short in between holds no record). Never
+        weights, checkpoints, videos or a dashboard's files."""
+        logs = [path for path in (self.eval_log, self.train_log, self.vision_log) if path.exists()]
+        return logs + sorted(self.path.glob("eval_*.json")) + [self.record_path]
 
     def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
         return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"
@@ -452,6 +465,64 @@ def run_records(root: Path) -> list[tuple[RunRecord, Path]]:
 def finished_records(root: Path) -> list[tuple[RunRecord, Path]]:
     """Every complete run record under `root` (sorted by path); unreadable ones are named and skipped."""
     return [(record, path) for record, path in run_records(root) if record.finished_ok]
+
+
+@dataclass(frozen=True)
+class ExportedRun:
+    identity: RunIdentity
+    source: Path
+    destination: Path
+    files: tuple[Path, ...]  # the source files to copy; none where the destination holds them already
+
+
+@dataclass(frozen=True)
+class ExportPlan:
+    runs: list[ExportedRun]
+    left_out: list[tuple[RunIdentity, str]]  # unfinished runs (running, failed, interrupted) and their status
+
+
+def plan_export(runs: Path, into: Path) -> ExportPlan:
+    """What `harness export` copies: every finished run's record files under `runs`, each to its place
+    under `into` (laid out as RunDir.of lays out a results store, so `harness report --runs into` reads
+    them). Checked in full before anything is written: a destination holding a different version of
+    a file is an error (nothing is overwritten), and so is a run found twice."""
+    runs, into = Path(runs), Path(into)
+    if not runs.is_dir():
+        raise HarnessError(f"--runs {runs} is not a folder")
+    if into.resolve().is_relative_to(runs.resolve()):
+        raise HarnessError(f"--into {into} lies inside --runs {runs}: the next export would read it as runs")
+    found = run_records(runs)
+    left_out = [(record.identity, record.status) for record, _ in found if not record.finished_ok]
+    planned: dict[RunIdentity, ExportedRun] = {}
+    differing = []
+    for record, path in found:
+        if not record.finished_ok:
+            continue
+        if record.identity in planned:
+            raise HarnessError(f"two finished runs of {record.identity.relative_path}: "
+                               f"{planned[record.identity].source} and {path}; give --runs one of them")
+        destination = RunDir.of(into, record.identity)
+        to_copy = []
+        for file in RunDir(path).record_files():
+            there = destination.path / file.name
+            if not there.exists():
+                to_copy.append(file)
+            elif there.read_bytes() != file.read_bytes():
+                differing.append(there)
+        planned[record.identity] = ExportedRun(record.identity, path, destination.path, tuple(to_copy))
+    if differing:
+        raise HarnessError(f"{len(differing)} file(s) under --into {into} differ from the runs' (first: "
+                           f"{differing[0]}); nothing was copied: move them away, or export into another folder")
+    if not planned:
+        raise HarnessError(f"no finished run under {runs} ({len(left_out)} unfinished)")
+    return ExportPlan(list(planned.values()), left_out)
+
+
+def export_records(plan: ExportPlan) -> None:
+    """Copy what `plan_export` planned, each file atomically, run.json last in each run."""
+    for run in plan.runs:
+        for file in run.files:
+            write_atomic(run.destination / file.name, lambda tmp, file=file: shutil.copyfile(file, tmp))
 
 
 @dataclass
