@@ -312,9 +312,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     if args.asynchronous and args.batch is not None and args.batch > 1:
         raise HarnessError("--batch runs episodes in lockstep, which needs synchronous inference; drop --async")
+    from harness.budgets import parse_options
+
     execution = Execution(asynchronous=args.asynchronous, temporal_ensemble=args.temporal_ensemble)
     evaluate_run(Path(args.run), args.episodes, args.workers, videos=args.videos, execution=execution,
-                 device=args.device, batch=args.batch)
+                 device=args.device, batch=args.batch, options=parse_options(args.option))
     return 0
 
 
@@ -513,6 +515,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="asynchronous inference: a background thread keeps predicting while actions execute")
     p.add_argument("--temporal-ensemble", type=_number(0), nargs="?", const=0.01, default=None, metavar="M",
                    help="average overlapping chunks' actions with ACT's weights exp(-M*j) (default M: 0.01)")
+    p.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE",
+                   help="a policy option over the run's, for inference only, e.g. h3dp.hierarchical_action=false "
+                        "(named in the output file; one that changes the weights' shapes fails to load, one that "
+                        "acts only in training changes nothing) (repeatable)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="benchmarks on this machine")

@@ -538,12 +538,16 @@ class FinishedRun:
     dataset: Any
 
 
-def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
+def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, Any]] | None = None) -> FinishedRun:
+    """`options` ({policy: {key: value}}, as `--option` parses them) change the policy built around
+    the weights, for an inference-only change such as H3DP's `hierarchical_action`; one that changes
+    the weights' shapes fails to load, one that acts only in training changes nothing."""
     import torch
 
     from harness import registry
+    from harness.budgets import with_options
     from harness.data.demo_store import DemoDataset
-    from harness.policy_factory import build_policy, policy_context_for
+    from harness.policy_factory import build_policy, policy_config, policy_context_for
 
     path = Path(path)
     if not (path / "run.json").exists():
@@ -552,10 +556,17 @@ def load_finished(path: Path, device: str = "cpu") -> FinishedRun:
     record = read_record(run_dir.record_path)
     if record.status != "complete" or not run_dir.weights.exists():
         raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
+    config = record.config
+    if options:
+        stray = sorted(set(options) - {config.policy})
+        if stray:
+            raise HarnessError(f"--option names {', '.join(stray)}, but this run's policy is {config.policy}")
+        config = with_options(config, options)
+        policy_config(config)  # an unknown key or a bad value: one error before anything loads
     suite = registry.get("suites", record.config.suite)(record.suite_config)
     dataset = DemoDataset(dataset_location(run_dir, record.dataset))
-    context = policy_context_for(record.config, suite, dataset)
-    policy = build_policy(record.config, context)
+    context = policy_context_for(config, suite, dataset)
+    policy = build_policy(config, context)
     try:
         state = torch.load(run_dir.weights, map_location="cpu", weights_only=True)
         policy.load_state_dict(state)

@@ -246,6 +246,28 @@ def test_inference_bench_and_asynchronous_evaluation(smoke_run, tmp_path):
     assert [e["seed"] for e in result["episodes"]] == [1_000_000_000, 1_000_000_001]  # the same initial states
 
 
+def test_eval_with_a_policy_option_names_it_and_bad_options_fail_before_evaluating(smoke_run, capsys):
+    """`harness eval --option` rebuilds the policy around the same weights (for an inference-only
+    change such as H3DP's hierarchical_action; here one that acts only in training), names it in the
+    file and records it; an option of another policy, an unknown key and one that changes the weights'
+    shapes are each one error line, before any episode."""
+    _, root = smoke_run
+    run = root / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0"
+    assert main(["eval", "--run", str(run), "--episodes", "2", "--workers", "1",
+                 "--option", "dp.proprio_dropout=0.5"]) == 0
+    assert "proprio_dropout=0.5): success" in capsys.readouterr().out
+    result = json.loads((run / "eval_2_proprio_dropout-0.5.json").read_text())
+    assert result["policy_options"] == {"proprio_dropout": 0.5} and len(result["episodes"]) == 2
+    before = sorted(p.name for p in run.iterdir())
+    for option, message in [("dp_depth.use_depth=true", "but this run's policy is dp"),
+                            ("dp.no_such_key=1", "no_such_key"),
+                            ("dp.down_dims=[8, 16]", "cannot be loaded")]:
+        assert main(["eval", "--run", str(run), "--episodes", "2", "--option", option]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and message in err and err.count("\n") == 1, (option, err)
+    assert sorted(p.name for p in run.iterdir()) == before
+
+
 def test_a_runs_cpu_time_counts_its_evaluation_workers(smoke_run, tmp_path):
     """The record's CPU seconds are the run's own and its evaluation workers' (reaped when it ends):
     at least what the children reaped during the command used, at most the command's total."""

@@ -1,10 +1,12 @@
 """`harness eval --run DIR`: evaluate a finished run's weights again (new episode count, videos,
-asynchronous inference, temporal ensembling, another lockstep batch)."""
+asynchronous inference, temporal ensembling, another lockstep batch, an inference-only policy option)."""
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import json
+import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -21,20 +23,33 @@ class Reevaluation:
     execution: Execution
     eval_batch: int
     device: str
+    policy_options: dict[str, Any] = field(default_factory=dict)  # `--option`s over the run's own
 
     def to_json(self) -> dict[str, Any]:
         return {**self.result.to_json(), "execution": dataclasses.asdict(self.execution),
-                "eval_batch": self.eval_batch, "device": self.device}
+                "eval_batch": self.eval_batch, "device": self.device, "policy_options": self.policy_options}
+
+
+def options_label(options: dict[str, Any]) -> str:
+    """`--option`s as part of a file name: hierarchical_action=false -> hierarchical_action-false, two
+    joined by +, as the execution modes are."""
+    parts = []
+    for key, value in sorted(options.items()):
+        text = value if isinstance(value, str) else json.dumps(value)
+        parts.append(re.sub(r"[^A-Za-z0-9._-]+", "-", f"{key}-{text}").strip("-"))
+    return "+".join(parts)
 
 
 def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
-                 execution: Execution = SYNC, device: str = "auto", batch: int | None = None) -> EvalResult:
+                 execution: Execution = SYNC, device: str = "auto", batch: int | None = None,
+                 options: dict[str, dict[str, Any]] | None = None) -> EvalResult:
     from harness.devices import resolve_device
     from harness.evaluate.evaluator import Evaluator
 
     torch_device = resolve_device(device)
-    finished = load_finished(run, torch_device)
+    finished = load_finished(run, torch_device, options)
     record, run_dir = finished.record, finished.run_dir
+    policy_options = (options or {}).get(record.config.policy, {})
     config = record.config
     overrides = {key: value for key, value in (("workers", workers), ("batch", batch)) if value is not None}
     config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, **overrides))
@@ -46,11 +61,15 @@ def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
     finally:
         evaluator.close()
     # A lockstep grouping other than the run's own is part of the file's name: its outcomes may differ.
+    # So is a policy option.
     label = "_".join(([] if execution == SYNC else [execution.label()])
-                     + ([f"batch{batch}"] if batch is not None and batch != record.config.eval.batch else []))
+                     + ([f"batch{batch}"] if batch is not None and batch != record.config.eval.batch else [])
+                     + ([options_label(policy_options)] if policy_options else []))
     out = run_dir.reevaluation(episodes, label or None)
-    write_json_atomic(out, Reevaluation(result, execution, config.eval.batch, str(torch_device)).to_json())
+    write_json_atomic(out, Reevaluation(result, execution, config.eval.batch, str(torch_device),
+                                        policy_options).to_json())
     rate = sum(e.steps_per_second for e in result.episodes) / len(result.episodes)
-    print(f"{identity.task} {identity.policy} seed {identity.seed} ({execution.label()}): success "
+    options_text = "".join(f", {key}={json.dumps(value)}" for key, value in sorted(policy_options.items()))
+    print(f"{identity.task} {identity.policy} seed {identity.seed} ({execution.label()}{options_text}): success "
           f"{100 * result.success_rate:.1f}% over {episodes} evaluation episodes, {rate:.1f} steps/s -> {out}")
     return result
