@@ -367,8 +367,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     copied = "would copy" if args.dry_run else "copied"
     for run in plan.runs:
         print(f"{copied} {len(run.files)} file(s): {run.destination}" if run.files else f"unchanged: {run.destination}")
-    for identity, status in plan.left_out:
-        print(f"left out ({status}): {identity.relative_path}")
+    for where, why in plan.left_out:
+        print(f"left out ({why}): {where}")
     print(f"{sum(1 for run in plan.runs if run.files)} of {len(plan.runs)} finished runs {copied} into {args.into}; "
           f"`harness report --runs {args.into}` reads them (no weights: `harness eval` needs the run's own folder)")
     return 0

@@ -406,7 +406,7 @@ class RunDir:
         re-evaluations and run.json, last (a copy cut short in between holds no record). Never
         weights, checkpoints, videos or a dashboard's files."""
         logs = [path for path in (self.eval_log, self.train_log, self.vision_log) if path.exists()]
-        return logs + sorted(self.path.glob("eval_*.json")) + [self.record_path]
+        return logs + sorted(path for path in self.path.glob("eval_*.json") if not path.is_dir()) + [self.record_path]
 
     def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
         return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"
@@ -478,49 +478,77 @@ class ExportedRun:
 @dataclass(frozen=True)
 class ExportPlan:
     runs: list[ExportedRun]
-    left_out: list[tuple[RunIdentity, str]]  # unfinished runs (running, failed, interrupted) and their status
+    # Run records not exported and why: unfinished (running, failed, interrupted) or unreadable.
+    left_out: list[tuple[Path, str]]
 
 
 def plan_export(runs: Path, into: Path) -> ExportPlan:
     """What `harness export` copies: every finished run's record files under `runs`, each to its place
     under `into` (laid out as RunDir.of lays out a results store, so `harness report --runs into` reads
     them). Checked in full before anything is written: a destination holding a different version of
-    a file is an error (nothing is overwritten), and so is a run found twice."""
+    a file, a folder that cannot be made there, a record file that is not a regular file, and a run
+    found twice are each an error, and nothing is copied."""
     runs, into = Path(runs), Path(into)
     if not runs.is_dir():
         raise HarnessError(f"--runs {runs} is not a folder")
-    if into.resolve().is_relative_to(runs.resolve()):
-        raise HarnessError(f"--into {into} lies inside --runs {runs}: the next export would read it as runs")
+    if into.exists() and not into.is_dir():
+        raise HarnessError(f"--into {into} is a file, not a folder")
+    if into.resolve().is_relative_to(runs.resolve()) or runs.resolve().is_relative_to(into.resolve()):
+        raise HarnessError(f"--into {into} and --runs {runs} lie one inside the other: the runs would be read "
+                           "twice by the next export or report")
     found = run_records(runs)
-    left_out = [(record.identity, record.status) for record, _ in found if not record.finished_ok]
+    read = {path for _, path in found}
+    left_out = [(path.parent.relative_to(runs), "unreadable") for path in sorted(runs.rglob("run.json"))
+                if path.parent not in read]
+    left_out += [(path.relative_to(runs), record.status) for record, path in found if not record.finished_ok]
     planned: dict[RunIdentity, ExportedRun] = {}
-    differing = []
+    problems = []
     for record, path in found:
         if not record.finished_ok:
             continue
         if record.identity in planned:
             raise HarnessError(f"two finished runs of {record.identity.relative_path}: "
                                f"{planned[record.identity].source} and {path}; give --runs one of them")
-        destination = RunDir.of(into, record.identity)
+        destination = RunDir.of(into, record.identity).path
+        problems += _unwritable(destination)
         to_copy = []
         for file in RunDir(path).record_files():
-            there = destination.path / file.name
-            if not there.exists():
+            there = destination / file.name
+            if not file.is_file() or file.is_symlink():
+                problems.append(f"{file} is not a regular file")
+            elif there.is_dir() or there.is_symlink():
+                problems.append(f"{there} is in the way (not a regular file)")
+            elif not there.exists():
                 to_copy.append(file)
             elif there.read_bytes() != file.read_bytes():
-                differing.append(there)
-        planned[record.identity] = ExportedRun(record.identity, path, destination.path, tuple(to_copy))
-    if differing:
-        raise HarnessError(f"{len(differing)} file(s) under --into {into} differ from the runs' (first: "
-                           f"{differing[0]}); nothing was copied: move them away, or export into another folder")
+                problems.append(f"{there} differs from {file}")
+        planned[record.identity] = ExportedRun(record.identity, path, destination, tuple(to_copy))
+    if problems:
+        raise HarnessError(f"{len(problems)} problem(s), nothing was copied; first: {problems[0]} (move it away, "
+                           "or export into another folder)")
     if not planned:
-        raise HarnessError(f"no finished run under {runs} ({len(left_out)} unfinished)")
+        raise HarnessError(f"no finished run under {runs} ({len(left_out)} left out)")
     return ExportPlan(list(planned.values()), left_out)
 
 
+def _unwritable(folder: Path) -> list[str]:
+    """Why `folder` could not be made and written to: a file where one of its folders should be, or
+    the nearest existing folder not writable."""
+    for existing in (folder, *folder.absolute().parents):
+        if existing.exists() or existing.is_symlink():
+            if not existing.is_dir():
+                return [f"{existing} is a file where a folder should be"]
+            return [] if os.access(existing, os.W_OK | os.X_OK) else [f"{existing} is not writable"]
+    return []
+
+
 def export_records(plan: ExportPlan) -> None:
-    """Copy what `plan_export` planned, each file atomically, run.json last in each run."""
+    """Copy what `plan_export` planned, each file atomically, run.json last in each run (a dead
+    export's temp files are cleared first)."""
+    from harness.atomic import remove_stale_temps
+
     for run in plan.runs:
+        remove_stale_temps(run.destination)
         for file in run.files:
             write_atomic(run.destination / file.name, lambda tmp, file=file: shutil.copyfile(file, tmp))
 
@@ -532,6 +560,9 @@ class FinishedRun:
 
     run_dir: RunDir
     record: RunRecord
+    # The config the policy was built from: the record's, with load_finished's options over it. What
+    # rebuilds the policy elsewhere (evaluation workers) must read this one, not record.config.
+    config: RunConfig
     suite: Any
     context: Any
     policy: Any  # final (EMA) weights, in eval mode
@@ -563,7 +594,7 @@ def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, 
             raise HarnessError(f"--option names {', '.join(stray)}, but this run's policy is {config.policy}")
         config = with_options(config, options)
         policy_config(config)  # an unknown key or a bad value: one error before anything loads
-    suite = registry.get("suites", record.config.suite)(record.suite_config)
+    suite = registry.get("suites", config.suite)(record.suite_config)
     dataset = DemoDataset(dataset_location(run_dir, record.dataset))
     context = policy_context_for(config, suite, dataset)
     policy = build_policy(config, context)
@@ -573,7 +604,7 @@ def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, 
     except Exception as exc:  # truncated, foreign or garbage files all end here
         raise HarnessError(f"{run_dir.weights} cannot be loaded ({exc.__class__.__name__}); "
                            "re-run training with `harness train` to rewrite it") from exc
-    return FinishedRun(run_dir, record, suite, context, policy.to(device).eval(), dataset)
+    return FinishedRun(run_dir, record, config, suite, context, policy.to(device).eval(), dataset)
 
 
 def _results_root(run_dir: RunDir) -> Path | None:

@@ -70,21 +70,43 @@ def test_a_file_that_differs_stops_the_export_before_anything_is_copied(tmp_path
 
     assert main(["export", "--runs", str(runs), "--into", str(into)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: 1 file(s) under --into") and str(edited) in err and err.count("\n") == 1, err
+    assert err.startswith("error: 1 problem(s), nothing was copied; first: ") and f"{edited} differs" in err, err
+    assert err.count("\n") == 1
     assert _tree(into) == before  # the blind run was not copied either
 
 
-def test_unfinished_runs_are_left_out_and_named(tmp_path, capsys):
+def test_unfinished_and_unreadable_runs_are_left_out_and_named(tmp_path, capsys):
     runs, into = tmp_path / "runs", tmp_path / "study"
-    _, blind = _store_with(runs, HAMMER_DP, HAMMER_BLIND)
+    _, blind, broken = _store_with(runs, HAMMER_DP, HAMMER_BLIND, STUDY / "pick-place-wall" / "dp" / "cpu_pmask_x3"
+                                   / "seed_0")
     record = json.loads((blind / "run.json").read_text())
     (blind / "run.json").write_text(json.dumps({**record, "status": "running"}))
+    (broken / "run.json").write_text("{ not json")
 
     assert main(["export", "--runs", str(runs), "--into", str(into)]) == 0
     out = capsys.readouterr().out
     assert "left out (running): metaworld/hammer/dp-blind/cpu_pmask_x3/seed_0" in out, out
+    assert "left out (unreadable): metaworld/pick-place-wall/dp/cpu_pmask_x3/seed_0" in out, out
     assert [r.identity.policy for r, _ in finished_records(into)] == ["dp"]
-    assert not (into / blind.relative_to(runs)).exists()
+    assert not (into / blind.relative_to(runs)).exists() and not (into / broken.relative_to(runs)).exists()
+
+
+def test_a_destination_that_cannot_take_a_run_stops_the_export_before_anything_is_copied(tmp_path, capsys):
+    runs, into = tmp_path / "runs", tmp_path / "study"
+    _, blind = _store_with(runs, HAMMER_DP, HAMMER_BLIND)
+    in_the_way = into / blind.relative_to(runs)
+    in_the_way.parent.mkdir(parents=True)
+    in_the_way.write_text("")  # a file where the blind run's folder goes
+    assert main(["export", "--runs", str(runs), "--into", str(into)]) == 2
+    err = capsys.readouterr().err
+    assert f"{in_the_way} is a file where a folder should be" in err and err.count("\n") == 1, err
+    assert sorted(p.name for p in into.rglob("*") if p.is_file()) == ["seed_0"]  # hammer/dp not copied either
+
+    in_the_way.unlink()
+    dangling = blind / "eval_50.json"
+    dangling.symlink_to(tmp_path / "gone.json")
+    assert main(["export", "--runs", str(runs), "--into", str(into), "--dry-run"]) == 2
+    assert f"{dangling} is not a regular file" in capsys.readouterr().err
 
 
 def test_dry_run_writes_nothing(tmp_path, capsys):
@@ -104,10 +126,12 @@ def test_bad_input_is_one_error_line_before_any_copy(tmp_path, capsys):
     (tmp_path / "a_file").write_text("")
     cases = [
         (["--runs", str(tmp_path / "missing"), "--into", str(tmp_path / "x")], "is not a folder"),
-        (["--runs", str(runs), "--into", str(runs / "exported")], "lies inside --runs"),
+        (["--runs", str(runs), "--into", str(runs / "exported")], "lie one inside the other"),
+        (["--runs", str(runs), "--into", str(tmp_path)], "lie one inside the other"),
         (["--runs", str(tmp_path / "both"), "--into", str(tmp_path / "x")], "two finished runs of"),
         (["--runs", str(dp / "checkpoints"), "--into", str(tmp_path / "x")], "no finished run under"),
         (["--runs", str(runs), "--into", str(tmp_path / "a_file")], "is a file, not a folder"),
+        (["--runs", str(runs), "--into", str(tmp_path / "a_file"), "--dry-run"], "is a file, not a folder"),
     ]
     for argv, message in cases:
         assert main(["export", *argv]) == 2

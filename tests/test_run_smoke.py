@@ -246,15 +246,27 @@ def test_inference_bench_and_asynchronous_evaluation(smoke_run, tmp_path):
     assert [e["seed"] for e in result["episodes"]] == [1_000_000_000, 1_000_000_001]  # the same initial states
 
 
-def test_eval_with_a_policy_option_names_it_and_bad_options_fail_before_evaluating(smoke_run, capsys):
+def test_eval_with_a_policy_option_names_it_and_bad_options_fail_before_evaluating(smoke_run, capsys, monkeypatch):
     """`harness eval --option` rebuilds the policy around the same weights (for an inference-only
-    change such as H3DP's hierarchical_action; here one that acts only in training), names it in the
-    file and records it; an option of another policy, an unknown key and one that changes the weights'
-    shapes are each one error line, before any episode."""
+    change such as H3DP's hierarchical_action; here one that acts only in training), in the evaluation
+    workers too, names it in the file and records it; an option of another policy, an unknown key and
+    one that changes the weights' shapes are each one error line, before any episode."""
+    from harness.evaluate import evaluator
+
+    configs = []
+
+    class Recording(evaluator.Evaluator):  # the real evaluator, its config noted: what the workers build from
+        def __init__(self, config, *args, **kwargs):
+            configs.append(config)
+            super().__init__(config, *args, **kwargs)
+
+    monkeypatch.setattr(evaluator, "Evaluator", Recording)
     _, root = smoke_run
     run = root / "runs" / "smoke" / "button-press-topdown" / "dp" / "smoke" / "seed_0"
-    assert main(["eval", "--run", str(run), "--episodes", "2", "--workers", "1",
+    assert main(["eval", "--run", str(run), "--episodes", "2", "--workers", "2",
                  "--option", "dp.proprio_dropout=0.5"]) == 0
+    (config,) = configs
+    assert config.policy_options["proprio_dropout"] == 0.5 and config.eval.workers == 2
     assert "proprio_dropout=0.5): success" in capsys.readouterr().out
     result = json.loads((run / "eval_2_proprio_dropout-0.5.json").read_text())
     assert result["policy_options"] == {"proprio_dropout": 0.5} and len(result["episodes"]) == 2

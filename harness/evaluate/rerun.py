@@ -11,8 +11,11 @@ from pathlib import Path
 from typing import Any
 
 from harness.atomic import write_json_atomic
+from harness.errors import HarnessError
 from harness.evaluate.executors import SYNC, Execution
 from harness.runs import EvalResult, load_finished
+
+MAX_FILE_NAME = 255  # bytes, as ext4 and most filesystems allow
 
 
 @dataclass(frozen=True)
@@ -50,22 +53,26 @@ def evaluate_run(run: Path, episodes: int, workers: int | None, videos: bool,
     finished = load_finished(run, torch_device, options)
     record, run_dir = finished.record, finished.run_dir
     policy_options = (options or {}).get(record.config.policy, {})
-    config = record.config
+    # The workers rebuild the policy from this config: the one the options went into.
+    config = finished.config
     overrides = {key: value for key, value in (("workers", workers), ("batch", batch)) if value is not None}
     config = dataclasses.replace(config, eval=dataclasses.replace(config.eval, **overrides))
     identity = record.identity
+    # A lockstep grouping other than the run's own is part of the file's name: its outcomes may differ.
+    # So is a policy option. Named before any episode, so a name no folder takes fails first.
+    label = "_".join(([] if execution == SYNC else [execution.label()])
+                     + ([f"batch{batch}"] if batch is not None and batch != record.config.eval.batch else [])
+                     + ([options_label(policy_options)] if policy_options else []))
+    out = run_dir.reevaluation(episodes, label or None)
+    if len(out.name.encode()) > MAX_FILE_NAME:
+        raise HarnessError(f"the re-evaluation's file name would be {len(out.name.encode())} bytes long (at most "
+                           f"{MAX_FILE_NAME}): shorten the --option values")
     evaluator = Evaluator(config, finished.suite, identity.task, finished.context, identity.seed, run_dir, execution,
                           device=str(torch_device))
     try:
         result = evaluator.evaluate(finished.policy, episodes, video_dir=run_dir.videos if videos else None)
     finally:
         evaluator.close()
-    # A lockstep grouping other than the run's own is part of the file's name: its outcomes may differ.
-    # So is a policy option.
-    label = "_".join(([] if execution == SYNC else [execution.label()])
-                     + ([f"batch{batch}"] if batch is not None and batch != record.config.eval.batch else [])
-                     + ([options_label(policy_options)] if policy_options else []))
-    out = run_dir.reevaluation(episodes, label or None)
     write_json_atomic(out, Reevaluation(result, execution, config.eval.batch, str(torch_device),
                                         policy_options).to_json())
     rate = sum(e.steps_per_second for e in result.episodes) / len(result.episodes)

@@ -50,7 +50,7 @@ def analyze_spectrum(run: Path, out: Path | None, samples: int) -> pd.DataFrame:
     from policies.common import diffusion
 
     finished = load_finished(run)
-    policy, config = finished.policy, finished.record.config
+    policy, config = finished.policy, finished.config
     if samples < 1:
         raise HarnessError(f"--samples must be at least 1, got {samples}")
     sampler = WindowSampler(finished.dataset, config.horizons, policy.obs_keys)
