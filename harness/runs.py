@@ -32,7 +32,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from harness.atomic import now, write_atomic, write_json_atomic
+from harness.atomic import now, remove_stale_temps, write_atomic, write_json_atomic
 from harness.budgets import RunConfig
 from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping
@@ -469,7 +469,6 @@ def finished_records(root: Path) -> list[tuple[RunRecord, Path]]:
 
 @dataclass(frozen=True)
 class ExportedRun:
-    identity: RunIdentity
     source: Path
     destination: Path
     files: tuple[Path, ...]  # the source files to copy; none where the destination holds them already
@@ -522,7 +521,7 @@ def plan_export(runs: Path, into: Path) -> ExportPlan:
                 to_copy.append(file)
             elif there.read_bytes() != file.read_bytes():
                 problems.append(f"{there} differs from {file}")
-        planned[record.identity] = ExportedRun(record.identity, path, destination, tuple(to_copy))
+        planned[record.identity] = ExportedRun(path, destination, tuple(to_copy))
     if problems:
         raise HarnessError(f"{len(problems)} problem(s), nothing was copied; first: {problems[0]} (move it away, "
                            "or export into another folder)")
@@ -545,8 +544,6 @@ def _unwritable(folder: Path) -> list[str]:
 def export_records(plan: ExportPlan) -> None:
     """Copy what `plan_export` planned, each file atomically, run.json last in each run (a dead
     export's temp files are cleared first)."""
-    from harness.atomic import remove_stale_temps
-
     for run in plan.runs:
         remove_stale_temps(run.destination)
         for file in run.files:
