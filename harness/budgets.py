@@ -13,6 +13,7 @@ import dataclasses
 import hashlib
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -460,6 +461,13 @@ def parse_options(specs: list[str] | None) -> dict[str, dict[str, Any]]:
         except yaml.YAMLError as exc:
             raise HarnessError(f"--option {spec!r}: the value is not valid YAML") from exc
     return options
+
+
+def check_option_policies(options: dict[str, dict[str, Any]], policies: Sequence[str], which: str) -> None:
+    """Every `--option` names one of `policies` (`which` says what they are, for the error)."""
+    stray = sorted(set(options) - set(policies))
+    if stray:
+        raise HarnessError(f"--option names {', '.join(stray)}, which is not {which} ({', '.join(policies)})")
 
 
 def with_options(config: RunConfig, options: dict[str, dict[str, Any]]) -> RunConfig:

@@ -573,7 +573,7 @@ def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, 
     import torch
 
     from harness import registry
-    from harness.budgets import with_options
+    from harness.budgets import check_option_policies, with_options
     from harness.data.demo_store import DemoDataset
     from harness.policy_factory import build_policy, policy_config, policy_context_for
 
@@ -586,9 +586,7 @@ def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, 
         raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
     config = record.config
     if options:
-        stray = sorted(set(options) - {config.policy})
-        if stray:
-            raise HarnessError(f"--option names {', '.join(stray)}, but this run's policy is {config.policy}")
+        check_option_policies(options, [config.policy], "this run's policy")
         config = with_options(config, options)
         policy_config(config)  # an unknown key or a bad value: one error before anything loads
     suite = registry.get("suites", config.suite)(record.suite_config)

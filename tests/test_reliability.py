@@ -51,6 +51,8 @@ def dead_pid() -> int:
     (["eval", "--run", "x", "--async", "--batch", "4"], "--batch runs episodes in lockstep, which needs synchronous"),
     (["collect", "--suite", "smoke", "--task", "reach", "--episodes", "abc", "--out", "x"], "expected an integer"),
     (["run", "--suite", "smoke", "--option", "dp.feature_dim=abc"], "feature_dim should be int, got str 'abc'"),
+    (["run", "--suite", "smoke", "--policies", "dp", "--option", "h3dp.num_layers=2"],
+     "--option names h3dp, which is not among the policies run (dp)"),
 ])
 def test_bad_numbers_are_one_error_line_before_any_work(tmp_path, capsys, monkeypatch, argv, message):
     monkeypatch.chdir(tmp_path)

@@ -271,7 +271,7 @@ def test_eval_with_a_policy_option_names_it_and_bad_options_fail_before_evaluati
     result = json.loads((run / "eval_2_proprio_dropout-0.5.json").read_text())
     assert result["policy_options"] == {"proprio_dropout": 0.5} and len(result["episodes"]) == 2
     before = sorted(p.name for p in run.iterdir())
-    for option, message in [("dp_depth.use_depth=true", "but this run's policy is dp"),
+    for option, message in [("dp_depth.use_depth=true", "which is not this run's policy (dp)"),
                             ("dp.no_such_key=1", "no_such_key"),
                             ("dp.down_dims=[8, 16]", "cannot be loaded")]:
         assert main(["eval", "--run", str(run), "--episodes", "2", "--option", option]) == 2

@@ -8,7 +8,7 @@ from __future__ import annotations
 import dataclasses
 
 from harness import registry, seeding
-from harness.budgets import RunConfig, base_policy, parse_options, resolve, with_options
+from harness.budgets import RunConfig, base_policy, check_option_policies, parse_options, resolve, with_options
 from harness.errors import HarnessError
 from harness.jobs.grid import TrainJob
 from harness.report import paper
@@ -121,10 +121,7 @@ def seed_range(first: int, count: int) -> list[int]:
 def check_options(specs: list[str] | None, policies: list[str]) -> dict:
     """`--option POLICY.KEY=VALUE` flags, each naming one of the policies run."""
     options = parse_options(specs)
-    stray = sorted(set(options) - set(policies))
-    if stray:
-        raise HarnessError(f"--option names {', '.join(stray)}, which is not among the policies run "
-                           f"({', '.join(policies)})")
+    check_option_policies(options, policies, "among the policies run")
     return options
 
 
