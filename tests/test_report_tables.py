@@ -153,3 +153,18 @@ def test_the_expert_table_names_each_expert_and_reads_csvs_written_before_it_did
     assert cells.loc["adroit: door"].tolist() == ["PPO, 1.40 M steps, 2.0 MB", "200", "93.5", "100.0", "-6.5"]
     assert cells.loc["metaworld Medium: basketball", "expert"] == ""
     assert means.loc["mean", "ours"] == pytest.approx((93.5 + 99.0) / 2)
+
+
+def test_the_figures_of_a_many_task_study_wrap_into_rows(tmp_path):
+    """The committed `cpu_pmask_x3` records span nine Meta-World tasks: each figure wraps its panels
+    into rows of at most four (one row of nine made the success-by-layout figure 12x as wide as high)."""
+    from pathlib import Path
+
+    from matplotlib.image import imread
+
+    study = Path(__file__).resolve().parent.parent / "results" / "study_x3"
+    assert len(list((study / "metaworld").iterdir())) >= 9
+    write_report(study, tmp_path)
+    for name in ("success_by_layout_metaworld.png", "learning_curves_metaworld.png"):
+        height, width = imread(tmp_path / name).shape[:2]
+        assert width / height < 2.5, (name, width, height)

@@ -81,7 +81,9 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
                loc="lower center", ncol=min(4, len(methods)), fontsize=8, frameon=False)
     title = "evaluation success during training" + (" and vision reliance" if with_vision else "")
     fig.suptitle(f"{suite}: {title} (mean ± std over seeds)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.06 + 0.04 * ((len(methods) - 1) // 4), 1, 1))
+    # The legend's and the title's room, in inches, as a share of the figure's height.
+    height = fig.get_figheight()
+    fig.tight_layout(rect=(0, (0.2 + 0.14 * ((len(methods) - 1) // 4)) / height, 1, 1 - 0.15 / height))
     path = out / f"learning_curves_{suite}.png"
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))  # the legend below stays inside
     plt.close(fig)

@@ -20,6 +20,7 @@ from harness.runs import RunDir
 
 # Success by layout: the layouts of a task split into this many bins of distance from the demos' mean.
 LAYOUT_BINS = 4
+LAYOUT_COLUMNS = 4
 
 
 def final_reliance(vision: list) -> float:
@@ -93,8 +94,13 @@ def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, sty
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(df.task))
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5.0 * len(tasks), 3.6), squeeze=False)
-    for ax, task in zip(axes.flat, tasks, strict=True):
+    # At most LAYOUT_COLUMNS panels a row, so a study of many tasks stays readable.
+    cols = min(LAYOUT_COLUMNS, len(tasks))
+    rows = int(np.ceil(len(tasks) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 3.6 * rows), squeeze=False)
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    for ax, task in zip(axes.flat, tasks, strict=False):
         of_task = df[df.task == task]
         points = {method_key(*key): pd.concat([layout_success(row.path, row.layouts) for row in group.itertuples()])
                   for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
@@ -119,7 +125,9 @@ def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, sty
                frameon=False)
     fig.suptitle(f"{suite}: success by layout (dots: a run's layout over its trained evaluations; lines: "
                  f"{LAYOUT_BINS} distance bins)", fontsize=10)
-    fig.tight_layout(rect=(0, 0.08 + 0.04 * ((len(handles) - 1) // 3), 1, 1))
+    # The legend's and the title's room, in inches, as a share of the figure's height.
+    height = fig.get_figheight()
+    fig.tight_layout(rect=(0, (0.3 + 0.15 * ((len(handles) - 1) // 3)) / height, 1, 1 - 0.15 / height))
     path = out / f"success_by_layout_{suite}.png"
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))
     plt.close(fig)
