@@ -5,11 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from harness.atomic import write_atomic
 from harness.report import vision
+from harness.report.panels import fit_below_title, task_grid
 from harness.report.tables import method_key, ordered
 
 
@@ -43,13 +43,9 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     tasks = list(dict.fromkeys(df.task))
     with_vision = bool(df.vision.map(bool).any())
     per_task = 2 if with_vision else 1
-    cols = min(4 // per_task, len(tasks))
-    rows = int(np.ceil(len(tasks) / cols))
-    fig, axes = plt.subplots(rows, cols * per_task, figsize=(max(7.0, 4.5 * cols * per_task), 3.4 * rows),
-                             squeeze=False)
+    fig, panels = task_grid(len(tasks), per_task, (4.5, 3.4), min_width=7.0)
     methods = suite_methods(df)
     styles = method_styles(methods)
-    panels = list(axes.flat)
     for index, task in enumerate(tasks):
         ax = panels[index * per_task]
         for (policy, budget, note), group in df[df.task == task].groupby(["policy", "budget", "note"]):
@@ -73,17 +69,13 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
             reliance.set_ylabel("(shuffled - true) / true loss")
             reliance.axhline(0, color="black", lw=0.8)
             reliance.grid(alpha=0.3)
-    for ax in panels[len(tasks) * per_task:]:
-        ax.axis("off")
     # One legend for the figure, below the panels, in the tables' method order.
-    handles = {h.get_label(): h for ax in axes.flat for h in ax.get_lines() if not h.get_label().startswith("_")}
+    handles = {h.get_label(): h for ax in panels for h in ax.get_lines() if not h.get_label().startswith("_")}
     fig.legend([handles[m] for m in methods if m in handles], [m for m in methods if m in handles],
                loc="lower center", ncol=min(4, len(methods)), fontsize=8, frameon=False)
     title = "evaluation success during training" + (" and vision reliance" if with_vision else "")
     fig.suptitle(f"{suite}: {title} (mean ± std over seeds)", fontsize=10)
-    # The legend's and the title's room, in inches, as a share of the figure's height.
-    height = fig.get_figheight()
-    fig.tight_layout(rect=(0, (0.2 + 0.14 * ((len(methods) - 1) // 4)) / height, 1, 1 - 0.15 / height))
+    fit_below_title(fig, legend_inches=0.2 + 0.14 * ((len(methods) - 1) // 4))
     path = out / f"learning_curves_{suite}.png"
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))  # the legend below stays inside
     plt.close(fig)

@@ -15,12 +15,12 @@ import numpy as np
 import pandas as pd
 
 from harness.atomic import write_atomic
+from harness.report.panels import fit_below_title, task_grid
 from harness.report.tables import ordered
 from harness.runs import RunDir
 
 # Success by layout: the layouts of a task split into this many bins of distance from the demos' mean.
 LAYOUT_BINS = 4
-LAYOUT_COLUMNS = 4
 
 
 def final_reliance(vision: list) -> float:
@@ -94,13 +94,8 @@ def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, sty
     import matplotlib.pyplot as plt
 
     tasks = list(dict.fromkeys(df.task))
-    # At most LAYOUT_COLUMNS panels a row, so a study of many tasks stays readable.
-    cols = min(LAYOUT_COLUMNS, len(tasks))
-    rows = int(np.ceil(len(tasks) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(5.0 * cols, 3.6 * rows), squeeze=False)
-    for ax in list(axes.flat)[len(tasks):]:
-        ax.axis("off")
-    for ax, task in zip(axes.flat, tasks, strict=False):
+    fig, panels = task_grid(len(tasks), 1, (5.0, 3.6))
+    for ax, task in zip(panels, tasks, strict=False):
         of_task = df[df.task == task]
         points = {method_key(*key): pd.concat([layout_success(row.path, row.layouts) for row in group.itertuples()])
                   for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
@@ -120,14 +115,12 @@ def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, sty
         ax.set_ylabel("success (%)")
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
-    handles = {h.get_label(): h for ax in axes.flat for h in ax.get_lines()}
+    handles = {h.get_label(): h for ax in panels for h in ax.get_lines()}
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(3, len(handles)), fontsize=8,
                frameon=False)
     fig.suptitle(f"{suite}: success by layout (dots: a run's layout over its trained evaluations; lines: "
                  f"{LAYOUT_BINS} distance bins)", fontsize=10)
-    # The legend's and the title's room, in inches, as a share of the figure's height.
-    height = fig.get_figheight()
-    fig.tight_layout(rect=(0, (0.3 + 0.15 * ((len(handles) - 1) // 3)) / height, 1, 1 - 0.15 / height))
+    fit_below_title(fig, legend_inches=0.3 + 0.15 * ((len(handles) - 1) // 3))
     path = out / f"success_by_layout_{suite}.png"
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=120, bbox_inches="tight"))
     plt.close(fig)
