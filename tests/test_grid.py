@@ -4,6 +4,7 @@ backend's), a grid stopped by SIGTERM and re-run (nothing finished is redone), a
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -12,6 +13,9 @@ import time
 from pathlib import Path
 
 import pytest
+
+from harness.atomic import HOST
+from harness.locks import Lock
 
 # End to end: grids of training runs, on the local backend and a real local Ray, stopped by SIGTERM.
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
@@ -97,7 +101,8 @@ def test_sigterm_stops_the_grid_and_a_rerun_redoes_nothing_finished(data, tmp_pa
     out = tmp_path / "runs"
     proc = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
     wait_for(lambda: (run_dir(out, 0) / "run.json").exists() and record(out, 0)["status"] == "complete"
-             and (run_dir(out, 1) / "run.json").exists(), 600, "seed 0 to finish and seed 1 to start", proc)
+             and (run_dir(out, 1) / "checkpoints" / "latest.pt").exists(), 600,
+             "seed 0 to finish and seed 1 to write its first checkpoint", proc)
     proc.send_signal(signal.SIGTERM)
     output = proc.communicate(timeout=120)[0]
     assert proc.returncode == 143, output
@@ -105,6 +110,23 @@ def test_sigterm_stops_the_grid_and_a_rerun_redoes_nothing_finished(data, tmp_pa
     # stopped from outside, not failed: no traceback, and the re-run says it resumes an interrupted run
     assert record(out, 1)["status"] == "interrupted" and record(out, 1)["traceback"] is None
     assert record(out, 1)["error"] == "Terminated: stopped by SIGTERM"
+    # The dry run lists the interrupted run with its checkpoint's epoch, and, while another live process
+    # holds its lock, as running there (this command would skip it; its share left is counted apart).
+    plan = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data), "--dry-run").communicate(timeout=120)[0]
+    assert "(1 done, 0 running in another process, 1 to resume, 0 new" in plan, plan
+    assert re.search(r"\n  resume: smoke/button-press-topdown/dp/smoke/seed_1, checkpointed at epoch \d+ of \d+\n",
+                     plan), plan
+    holder = Lock(run_dir(out, 1) / ".lock")
+    assert holder.acquire(wait=False)
+    try:
+        plan = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data), "--dry-run").communicate(
+            timeout=120)[0]
+    finally:
+        holder.release()
+    assert "(1 done, 1 running in another process, 0 to resume, 0 new" in plan, plan
+    assert f"\n  running: smoke/button-press-topdown/dp/smoke/seed_1 (pid {os.getpid()} on {HOST}), checkpointed at " \
+           "epoch " in plan, plan
+    assert "dp @ smoke: 0 job(s) to run" in plan and " left of the runs in another process" in plan, plan
     rerun = harness(*SMOKE_TWO_SEEDS, "--out", str(out), "--data", str(data))
     output = rerun.communicate(timeout=900)[0]
     assert rerun.returncode == 0, output
@@ -121,7 +143,8 @@ def test_dry_run_plans_without_work_and_counts_what_is_done(local_grid, data, tm
     output = proc.communicate(timeout=120)[0]
     assert proc.returncode == 0, output
     # The training demos and the vision probe's held-out ones, both collected by the first grid.
-    assert "3 training jobs (2 done, 0 to resume, 1 new, 0 held by another config); 2 datasets (0 to collect)" in output
+    assert "3 training jobs (2 done, 0 running in another process, 0 to resume, 1 new, 0 held by another config); " \
+           "2 datasets (0 to collect)" in output
     assert "dp @ smoke: 1 job(s) to run" in output and "2 finished run(s) here" in output
     assert not run_dir(copy, 2).exists()
     proc = harness("run", "--suite", "all", "--seeds", "3", "--budget", "paper", "--out", str(tmp_path / "none"),

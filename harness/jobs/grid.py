@@ -17,6 +17,7 @@ from typing import Any
 
 from harness.budgets import RunConfig
 from harness.jobs.runner import demo_path, held_out_config
+from harness.locks import Lock
 from harness.provenance import REPO_ROOT
 from harness.runs import RunDir, RunIdentity, finished_records, read_record, work_cost
 from harness.suites.base import Suite
@@ -24,6 +25,8 @@ from harness.suites.base import Suite
 # Mean frames of an expert demonstration when no demo store is cached yet (Meta-World's scripted
 # experts finish in 50-130 steps; the cost estimate of a dry run only).
 FRAMES_PER_DEMO_GUESS = 100
+# The dry run lists each run underway (running elsewhere, or to resume) up to this many.
+UNDERWAY_LISTED = 20
 
 
 @dataclass(frozen=True)
@@ -79,20 +82,43 @@ class Grid:
         return list(unique.values())
 
 
-def job_state(job: TrainJob, out_root: Path) -> str:
-    """done | resume (an interrupted run with a checkpoint) | new | other-config."""
+@dataclass(frozen=True)
+class JobState:
+    """Where a training job stands in a results root."""
+
+    # done | running (its lock held by a live process) | resume (an interrupted run with a checkpoint) | new
+    # | other-config
+    kind: str
+    epoch: int = 0  # the last checkpointed epoch (running, resume)
+    epochs: int = 0  # the budget's epochs
+    holder: str = ""  # the lock's holder (running)
+
+    @property
+    def left(self) -> float:
+        """The share of the job's work still to do (its evaluations spread over its epochs)."""
+        return 0.0 if self.kind == "done" else 1.0 - self.epoch / self.epochs if self.epochs else 1.0
+
+
+def job_state(job: TrainJob, out_root: Path) -> JobState:
     run_dir = RunDir.of(out_root, job.identity)
     if not run_dir.record_path.exists():
-        return "new"
+        return JobState("new")
     try:
         record = read_record(run_dir.record_path)
     except Exception:  # noqa: BLE001 - an unreadable record is reported by the run itself
-        return "new"
+        return JobState("new")
     if record.config_hash != job.config.hash():
-        return "other-config"
+        return JobState("other-config")
     if record.status == "complete":
-        return "done"
-    return "resume" if run_dir.checkpoint.exists() else "new"
+        return JobState("done")
+    lock = Lock(run_dir.lock)
+    running = lock.is_held_elsewhere()
+    if not running and not run_dir.checkpoint.exists():
+        return JobState("new")
+    # train.jsonl is rewritten with every checkpoint: its last epoch is the checkpoint's.
+    epochs = run_dir.epochs()
+    return JobState("running" if running else "resume", epochs[-1].epoch if epochs else 0, job.config.train.epochs,
+                    lock.holder() if running else "")
 
 
 @dataclass(frozen=True)
@@ -166,23 +192,36 @@ def _cached_frames(path: Path) -> int | None:
 
 
 def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -> list[str]:
-    """The dry run's lines: job counts, states, skipped entries, cost per job and in all."""
+    """The dry run's lines: job counts, states (with each unfinished run's checkpointed epoch),
+    skipped entries, cost per job and in all (a resumed job's share still to do; a job running in
+    another process apart, since this command would skip it)."""
     states = [job_state(job, out_root) for job in grid.train]
     collect = grid.collect_jobs(data_root)
     to_collect = sum(not job.path(data_root).exists() for job in collect)
-    counts = {state: states.count(state) for state in ("done", "resume", "new", "other-config")}
-    lines = [f"{len(grid.train)} training jobs ({counts['done']} done, {counts['resume']} to resume, "
-             f"{counts['new']} new, {counts['other-config']} held by another config); {len(collect)} datasets "
-             f"({to_collect} to collect)"]
+    counts = {kind: sum(state.kind == kind for state in states)
+              for kind in ("done", "running", "resume", "new", "other-config")}
+    lines = [f"{len(grid.train)} training jobs ({counts['done']} done, {counts['running']} running in another process, "
+             f"{counts['resume']} to resume, {counts['new']} new, {counts['other-config']} held by another config); "
+             f"{len(collect)} datasets ({to_collect} to collect)"]
+    underway = [(job, state) for job, state in zip(grid.train, states, strict=True)
+                if state.kind in ("running", "resume")]
+    for job, state in underway[:UNDERWAY_LISTED]:
+        where = f" ({state.holder})" if state.kind == "running" else ""
+        lines.append(f"  {state.kind}: {job.identity.relative_path}{where}, checkpointed at epoch {state.epoch} "
+                     f"of {state.epochs}")
+    if len(underway) > UNDERWAY_LISTED:
+        lines.append(f"  (+{len(underway) - UNDERWAY_LISTED} more running or to resume)")
     lines += [f"skipped: {what}: {why}" for what, why in grid.skipped]
     costs = estimate_costs(grid, out_root, data_root)
-    remaining: dict[tuple[str, str], int] = defaultdict(int)
+    to_run: dict[tuple[str, str], list[float]] = defaultdict(list)  # each job's share of work left
+    running_left: dict[tuple[str, str], list[float]] = defaultdict(list)
     for job, state in zip(grid.train, states, strict=True):
-        if state != "done":
-            remaining[(job.config.policy, job.config.budget)] += 1
-    total_seconds, unknown = 0.0, []
+        if state.kind != "done":
+            key = (job.config.policy, job.config.budget)
+            (running_left if state.kind == "running" else to_run)[key].append(state.left)
+    total_seconds, running_seconds, unknown = 0.0, 0.0, []
     for (policy, budget), cost in costs.items():
-        jobs = remaining.get((policy, budget), 0)
+        jobs = len(to_run.get((policy, budget), []))
         per_job = f"{cost.seconds / 3600:.2f} h" if cost.seconds is not None else "unmeasured"
         low, high = cost.steps_range
         steps = f"{cost.steps:,} steps each" if low == high else f"{low:,}-{high:,} steps a job (mean {cost.steps:,})"
@@ -192,11 +231,17 @@ def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -
         if cost.seconds is None:
             unknown.append(policy)
         else:
-            total_seconds += jobs * cost.seconds
-    hours = total_seconds / 3600
-    resource = f"{hours * gpus_per_job:.1f} GPU-hours" if gpus_per_job else f"{hours:.1f} hours of one machine"
+            total_seconds += sum(to_run.get((policy, budget), [])) * cost.seconds
+            running_seconds += sum(running_left.get((policy, budget), [])) * cost.seconds
+    def resource(seconds: float) -> str:
+        hours = seconds / 3600
+        return f"{hours * gpus_per_job:.1f} GPU-hours" if gpus_per_job else f"{hours:.1f} hours of one machine"
+
     measured = sorted(set(p for p, _ in costs) - set(unknown))
-    parts = [f"estimated: {resource} for {', '.join(measured)}"] if measured else ["estimated: no time estimate yet"]
+    parts = [f"estimated: {resource(total_seconds)} for {', '.join(measured)}"] if measured \
+        else ["estimated: no time estimate yet"]
+    if running_seconds:
+        parts.append(f"{resource(running_seconds)} left of the runs in another process")
     if unknown:
         parts.append(f"unmeasured: {', '.join(sorted(set(unknown)))} (one finished run of each at this budget, or "
                      "bench/gpu_check.py's step time, gives it)")
