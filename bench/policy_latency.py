@@ -21,8 +21,10 @@ import numpy as np
 import torch
 from timing import median_seconds, train_step_fn  # bench/ is this script's sys.path[0]
 
-from harness.budgets import parse_options, resolve, with_options
+from harness.budgets import resolve, with_options
 from harness.devices import autocast
+from harness.errors import run_reporting_errors
+from harness.jobs.plan import check_options
 from harness.policy_factory import build_policy, policy_context
 from harness.suites.base import SuiteConfig
 
@@ -103,7 +105,7 @@ def main() -> None:
                         help="comma list of autocast precisions for the train step, e.g. fp32,bf16 (measured "
                              "one after the other per policy, so their ratio compares)")
     args = parser.parse_args()
-    options = parse_options(args.option)
+    options = check_options(args.option, args.policies.split(","))  # an option of no policy measured: an error
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
     precisions = args.precisions.split(",")
     print(f"{'budget':7s} {'policy':10s} {'precision':9s} {'params':>9s} {'train step (s)':>15s} "
@@ -127,4 +129,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_reporting_errors(main)

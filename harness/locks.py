@@ -16,6 +16,10 @@ from pathlib import Path
 from harness.atomic import HOST
 from harness.errors import HarnessError
 
+# How long `acquire(wait=False)` retries before it gives up: a probe takes the lock for an instant,
+# and a run starting in that instant must not skip its job for it.
+PROBE_GRACE_SECONDS = 0.1
+
 
 class Lock:
     """`with Lock(path):` holds `path` exclusively; `acquire(wait=False)` returns False when another
@@ -28,12 +32,15 @@ class Lock:
     def acquire(self, wait: bool, poll_seconds: float = 1.0, on_wait=None) -> bool:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
-        announced = False
+        announced, started = False, time.monotonic()
         while True:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 break
             except BlockingIOError:
+                if not wait and time.monotonic() - started < PROBE_GRACE_SECONDS:
+                    time.sleep(0.01)  # perhaps only a probe (is_held_elsewhere), which lets go at once
+                    continue
                 if not wait:
                     os.close(fd)
                     return False
@@ -54,12 +61,19 @@ class Lock:
             return "another process"
 
     def is_held_elsewhere(self) -> bool:
-        """True while another live process holds the lock (probing does not keep it)."""
-        if self._fd is not None or not self.path.exists():
+        """True while another live process holds the lock (probing does not keep it, and needs only
+        read access: another user's runs on a shared filesystem can be probed). False where the lock
+        file cannot be read at all."""
+        if self._fd is not None:
             return False
-        fd = os.open(self.path, os.O_RDWR)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
+            return False
+        try:
+            # Shared: it fails exactly when a holder has the lock (holders take it exclusively), and a
+            # read-only descriptor may take it on every filesystem (NFS emulates flock by fcntl locks).
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
             return True
         finally:

@@ -61,6 +61,14 @@ def test_bad_numbers_are_one_error_line_before_any_work(tmp_path, capsys, monkey
     assert list(tmp_path.iterdir()) == []  # no runs/, no data/
 
 
+def test_the_latency_benchmark_refuses_an_option_of_no_policy_it_measures():
+    bench = Path(__file__).resolve().parent.parent / "bench"
+    proc = subprocess.run([sys.executable, str(bench / "policy_latency.py"), "--policies", "dp", "--option",
+                           "h3dp.num_layers=2"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == "", proc.stdout
+    assert proc.stderr.strip().splitlines() == ["error: --option names h3dp, which is not among the policies run (dp)"]
+
+
 @pytest.mark.parametrize("edit, message", [
     (("    episodes: 2", "    episodes: 0"), "eval: episodes must be at least 1, got 0"),
     (("    episodes: 2", "    episodes: 2\n    batch: 0"), "eval: batch must be at least 1, got 0"),
@@ -156,6 +164,41 @@ def test_resume_under_another_config_names_the_difference_and_restart_starts_afr
     run_dir.checkpoint.with_name("aside.pt").rename(run_dir.checkpoint)
     assert _prepare_run_dir(run_dir, changed, restart=True) is None
     assert not run_dir.checkpoint.exists() and not run_dir.record_path.exists()
+
+
+def test_the_dry_run_tells_each_job_as_the_runner_would_find_it(tmp_path):
+    from harness.jobs.grid import TrainJob, job_state
+    from harness.jobs.plan import select_suites
+
+    config = resolve("smoke", "metaworld", "dp")
+    job = TrainJob(select_suites("smoke")[0][0], "button-press-topdown", config, 0)
+    run_dir = RunDir.of(tmp_path, job.identity)
+    holder = Lock(run_dir.lock)
+    assert holder.acquire(wait=False)  # a run collecting its demos holds its lock before it has a record
+    try:
+        assert job_state(job, tmp_path).kind == "running" and job_state(job, tmp_path).progress == "no checkpoint yet"
+    finally:
+        holder.release()
+    assert job_state(job, tmp_path).kind == "new"
+    run_dir.write_record(_record(config, identity=job.identity, dataset_path=tmp_path / "d.zarr"))
+    assert job_state(job, tmp_path).kind == "new"  # status running, no live holder, no checkpoint: afresh
+    run_dir.checkpoint.parent.mkdir(parents=True)
+    run_dir.checkpoint.write_bytes(b"a checkpoint")
+    epochs = config.train.epochs
+    for last, left in ((epochs // 2, 1 - (epochs // 2) / epochs), (epochs + 5, 0.0)):  # the latter: an old log
+        run_dir.train_log.write_text(json.dumps({"epoch": last, "step": 1, "phase": "main", "lr": 0.1,
+                                                 "seconds": 1.0, "cpu_seconds": 1.0, "loss": 0.5}) + "\n")
+        state = job_state(job, tmp_path)
+        assert (state.kind, state.epoch, state.left) == ("resume", last, pytest.approx(left))
+    assert state.progress == f"checkpointed at epoch {epochs + 5} of {epochs}"
+    run_dir.train_log.write_text('{"epoch": 3, "pha')  # cut short: the run trusts its checkpoint, and so does the plan
+    state = job_state(job, tmp_path)
+    assert (state.kind, state.epoch, state.left) == ("resume", None, 1.0) and "epoch unknown" in state.progress
+    other = dataclasses.replace(job, config=dataclasses.replace(config, train=dataclasses.replace(config.train,
+                                                                                                   lr=1e-4)))
+    assert job_state(other, tmp_path).kind == "other-config"  # trained under the old config: refused
+    run_dir.checkpoint.unlink()
+    assert job_state(other, tmp_path).kind == "new"  # nothing trained under it: the runner starts afresh
 
 
 def test_a_checkpoint_carries_its_config_hash(tmp_path):

@@ -16,15 +16,17 @@ from pathlib import Path
 from typing import Any
 
 from harness.budgets import RunConfig
+from harness.errors import HarnessError
 from harness.jobs.runner import demo_path, held_out_config
 from harness.locks import Lock
 from harness.provenance import REPO_ROOT
-from harness.runs import RunDir, RunIdentity, finished_records, read_record, work_cost
+from harness.runs import RunDir, RunIdentity, finished_records, work_cost
 from harness.suites.base import Suite
 
 # Mean frames of an expert demonstration when no demo store is cached yet (Meta-World's scripted
 # experts finish in 50-130 steps; the cost estimate of a dry run only).
 FRAMES_PER_DEMO_GUESS = 100
+TRAIN_LOG_UNREADABLE = "its train.jsonl is unreadable; the run resumes from the checkpoint all the same"
 # The dry run lists each run underway (running elsewhere, or to resume) up to this many.
 UNDERWAY_LISTED = 20
 
@@ -84,41 +86,69 @@ class Grid:
 
 @dataclass(frozen=True)
 class JobState:
-    """Where a training job stands in a results root."""
+    """Where a training job stands in a results root, as the runner would find it."""
 
-    # done | running (its lock held by a live process) | resume (an interrupted run with a checkpoint) | new
-    # | other-config
+    # done | running (its lock held by a live process) | resume (an unfinished run with a checkpoint) | new
+    # | other-config (a run of another config that the runner refuses to overwrite without --restart)
     kind: str
-    epoch: int = 0  # the last checkpointed epoch (running, resume)
+    checkpointed: bool = False
+    epoch: int | None = None  # the checkpoint's epoch (running, resume); None where it cannot be told
     epochs: int = 0  # the budget's epochs
     holder: str = ""  # the lock's holder (running)
 
     @property
     def left(self) -> float:
         """The share of the job's work still to do (its evaluations spread over its epochs)."""
-        return 0.0 if self.kind == "done" else 1.0 - self.epoch / self.epochs if self.epochs else 1.0
+        if self.kind == "done":
+            return 0.0
+        if not self.checkpointed or not self.epoch or not self.epochs:
+            return 1.0
+        return min(1.0, max(0.0, 1.0 - self.epoch / self.epochs))
+
+    @property
+    def progress(self) -> str:
+        if not self.checkpointed:
+            return "no checkpoint yet"
+        if self.epoch is None:
+            return f"checkpointed (epoch unknown: {TRAIN_LOG_UNREADABLE})"
+        return f"checkpointed at epoch {self.epoch} of {self.epochs}"
 
 
 def job_state(job: TrainJob, out_root: Path) -> JobState:
     run_dir = RunDir.of(out_root, job.identity)
-    if not run_dir.record_path.exists():
-        return JobState("new")
+    lock = Lock(run_dir.lock)
+    # Before the record: a run holds its lock while it collects its demos, before it writes one.
+    running = lock.is_held_elsewhere()
+    holder = lock.holder() if running else ""
+    epochs = job.config.train.epochs
     try:
-        record = read_record(run_dir.record_path)
+        record = run_dir.record()
     except Exception:  # noqa: BLE001 - an unreadable record is reported by the run itself
-        return JobState("new")
+        record = None
+    if record is None:
+        return JobState("running", epochs=epochs, holder=holder) if running else JobState("new")
+    checkpointed = run_dir.checkpoint.exists()
     if record.config_hash != job.config.hash():
+        # As harness.jobs.runner._prepare_run_dir: nothing trained under the old config starts afresh.
+        if record.status != "complete" and not checkpointed:
+            return JobState("running", epochs=epochs, holder=holder) if running else JobState("new")
         return JobState("other-config")
     if record.status == "complete":
         return JobState("done")
-    lock = Lock(run_dir.lock)
-    running = lock.is_held_elsewhere()
-    if not running and not run_dir.checkpoint.exists():
+    if not running and not checkpointed:
         return JobState("new")
-    # train.jsonl is rewritten with every checkpoint: its last epoch is the checkpoint's.
-    epochs = run_dir.epochs()
-    return JobState("running" if running else "resume", epochs[-1].epoch if epochs else 0, job.config.train.epochs,
-                    lock.holder() if running else "")
+    return JobState("running" if running else "resume", checkpointed,
+                    _checkpoint_epoch(run_dir) if checkpointed else None, epochs, holder)
+
+
+def _checkpoint_epoch(run_dir: RunDir) -> int | None:
+    """The checkpoint's epoch without loading it: train.jsonl is rewritten with every checkpoint, so
+    its last row is the checkpoint's epoch. None where the log cannot be read."""
+    try:
+        rows = run_dir.epochs()
+    except (HarnessError, ValueError, OSError):
+        return None
+    return rows[-1].epoch if rows else 0
 
 
 @dataclass(frozen=True)
@@ -207,8 +237,7 @@ def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -
                 if state.kind in ("running", "resume")]
     for job, state in underway[:UNDERWAY_LISTED]:
         where = f" ({state.holder})" if state.kind == "running" else ""
-        lines.append(f"  {state.kind}: {job.identity.relative_path}{where}, checkpointed at epoch {state.epoch} "
-                     f"of {state.epochs}")
+        lines.append(f"  {state.kind}: {job.identity.relative_path}{where}, {state.progress}")
     if len(underway) > UNDERWAY_LISTED:
         lines.append(f"  (+{len(underway) - UNDERWAY_LISTED} more running or to resume)")
     lines += [f"skipped: {what}: {why}" for what, why in grid.skipped]
@@ -221,17 +250,19 @@ def describe(grid: Grid, out_root: Path, data_root: Path, gpus_per_job: float) -
             (running_left if state.kind == "running" else to_run)[key].append(state.left)
     total_seconds, running_seconds, unknown = 0.0, 0.0, []
     for (policy, budget), cost in costs.items():
-        jobs = len(to_run.get((policy, budget), []))
+        shares = to_run.get((policy, budget), [])
+        jobs, resumed = len(shares), sum(0 < share < 1 for share in shares)
         per_job = f"{cost.seconds / 3600:.2f} h" if cost.seconds is not None else "unmeasured"
         low, high = cost.steps_range
         steps = f"{cost.steps:,} steps each" if low == high else f"{low:,}-{high:,} steps a job (mean {cost.steps:,})"
         if cost.steps_guessed:
             steps = f"~{steps} (guessing {FRAMES_PER_DEMO_GUESS} frames a demo until its demos exist)"
-        lines.append(f"  {policy} @ {budget}: {jobs} job(s) to run, {steps}, {per_job} each ({cost.source})")
+        partly = f" ({resumed} partly done: {sum(shares):.2f} jobs' worth left)" if resumed else ""
+        lines.append(f"  {policy} @ {budget}: {jobs} job(s) to run{partly}, {steps}, {per_job} each ({cost.source})")
         if cost.seconds is None:
             unknown.append(policy)
         else:
-            total_seconds += sum(to_run.get((policy, budget), [])) * cost.seconds
+            total_seconds += sum(shares) * cost.seconds
             running_seconds += sum(running_left.get((policy, budget), [])) * cost.seconds
     def resource(seconds: float) -> str:
         hours = seconds / 3600

@@ -115,7 +115,8 @@ def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, sty
         ax.set_ylabel("success (%)")
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
-    handles = {h.get_label(): h for ax in panels for h in ax.get_lines()}
+    drawn = {h.get_label(): h for ax in panels for h in ax.get_lines()}
+    handles = {label: drawn[label] for label in [*styles, *drawn] if label in drawn}  # the tables' order
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=min(3, len(handles)), fontsize=8,
                frameon=False)
     fig.suptitle(f"{suite}: success by layout (dots: a run's layout over its trained evaluations; lines: "
