@@ -155,6 +155,17 @@ def test_the_expert_table_names_each_expert_and_reads_csvs_written_before_it_did
     assert means.loc["mean", "ours"] == pytest.approx((93.5 + 99.0) / 2)
 
 
+def test_a_paper_method_keeps_its_colour_whichever_methods_are_drawn_beside_it():
+    from harness.report.figures import method_styles
+
+    dp, h3dp = tables.method_key("dp", "cpu"), tables.method_key("h3dp", "cpu")
+    blind, stage = tables.method_key("dp-blind", "cpu"), tables.method_key("h3dp-stage-condition", "cpu")
+    alone, beside = method_styles([dp]), method_styles([h3dp, dp, blind, stage])
+    assert alone[dp.label()]["color"] == beside[dp.label()]["color"] != beside[h3dp.label()]["color"]
+    assert len({style["color"] for style in beside.values()}) == 4  # variants take colours of their own
+    assert len({(style["marker"], style["ls"]) for style in beside.values()}) == 4
+
+
 def test_the_figures_of_a_many_task_study_wrap_into_rows(tmp_path):
     """The committed `cpu_pmask_x3` records span nine Meta-World tasks: each figure wraps its panels
     into rows of at most four (one row of nine made the success-by-layout figure 12x as wide as high)."""

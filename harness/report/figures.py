@@ -10,25 +10,35 @@ import pandas as pd
 from harness.atomic import write_atomic
 from harness.report import vision
 from harness.report.panels import fit_below_title, task_grid
-from harness.report.tables import method_key, ordered
+from harness.report.tables import METHOD_NAMES, RowKey, method_key, ordered
+
+MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+DASHES = ("-", "--", "-.", ":")
 
 
-def method_styles(methods: list[str]) -> dict[str, dict]:
-    """Colour, marker, dash and drawing order per method label, shared by every figure. Marker and
-    dash differ per method as well as colour: two methods with the same evaluations (the first
-    command's H3DP and DP can both read 0 then 40) would otherwise draw one line over the other.
-    Drawn in the tables' order from the bottom up, the first method's solid line lies under the next
-    one's dashes, so both stay visible where they coincide."""
+def method_styles(methods: list[RowKey]) -> dict[str, dict]:
+    """Colour, marker, dash and drawing order per method label, shared by every figure. A method of the
+    paper keeps one colour in every report (its place among METHOD_NAMES), whichever others it is drawn
+    beside; variants take the colours after, in the tables' order. Marker and dash differ per row as
+    well: two rows with the same evaluations (the first command's H3DP and DP can both read 0 then
+    40), or one method at two budgets, would otherwise draw one line over the other. Drawn in the
+    tables' order from the bottom up, the first row's solid line lies under the next one's dashes, so
+    both stay visible where they coincide."""
     import matplotlib.pyplot as plt
 
-    return {m: {"color": plt.cm.tab10(i % 10), "marker": ("o", "s", "^", "D", "v", "P", "X")[i % 7],
-                "ls": ("-", "--", "-.", ":")[i % 4], "zorder": 3 + i} for i, m in enumerate(methods)}
+    canonical = list(METHOD_NAMES.values())
+    others = list(dict.fromkeys(m.name for m in methods if m.name not in canonical))
+
+    def colour(name: str) -> int:
+        return canonical.index(name) if name in canonical else len(canonical) + others.index(name)
+
+    return {m.label(): {"color": plt.cm.tab10(colour(m.name) % 10), "marker": MARKERS[i % len(MARKERS)],
+                        "ls": DASHES[i % len(DASHES)], "zorder": 3 + i} for i, m in enumerate(methods)}
 
 
-def suite_methods(df: pd.DataFrame) -> list[str]:
-    """The labels of the methods with runs in `df`, in the tables' order."""
-    return [key.label() for key in
-            ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))]
+def suite_methods(df: pd.DataFrame) -> list[RowKey]:
+    """The methods with runs in `df`, in the tables' order."""
+    return ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))
 
 
 def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
@@ -71,7 +81,8 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
             reliance.grid(alpha=0.3)
     # One legend for the figure, below the panels, in the tables' method order.
     handles = {h.get_label(): h for ax in panels for h in ax.get_lines() if not h.get_label().startswith("_")}
-    fig.legend([handles[m] for m in methods if m in handles], [m for m in methods if m in handles],
+    labels = [m.label() for m in methods if m.label() in handles]
+    fig.legend([handles[label] for label in labels], labels,
                loc="lower center", ncol=min(4, len(methods)), fontsize=8, frameon=False)
     title = "evaluation success during training" + (" and vision reliance" if with_vision else "")
     fig.suptitle(f"{suite}: {title} (mean ± std over seeds)", fontsize=10)
