@@ -201,6 +201,21 @@ def test_the_dry_run_tells_each_job_as_the_runner_would_find_it(tmp_path):
     assert job_state(other, tmp_path).kind == "new"  # nothing trained under it: the runner starts afresh
 
 
+def test_a_resumed_runs_step_time_is_its_last_sessions_time_over_that_sessions_steps(tmp_path):
+    from harness.jobs.grid import measured_seconds_per_step
+    from harness.runs import RunTimings
+
+    config = resolve("smoke", "metaworld", "dp")
+    identity = RunIdentity("smoke", "button-press-topdown", "dp", "smoke", 0)
+    record = _record(config, identity, tmp_path / "d.zarr")
+    # Resumed at half its epochs, with no work clock (a record of the study's older code): its last
+    # session trained half the steps.
+    record.status, record.success_top_k, record.resumed_at_epochs = "complete", 10.0, [config.train.epochs // 2]
+    record.timings = RunTimings(seconds_this_session=500.0, steps=200, data_wait_share=0.0, dataset_in_memory=True)
+    RunDir.of(tmp_path, identity).write_record(record)
+    assert measured_seconds_per_step(tmp_path)[("dp", "smoke")] == [pytest.approx(500.0 / 100)]
+
+
 def test_a_checkpoint_carries_its_config_hash(tmp_path):
     torch = pytest.importorskip("torch")
     from helpers import policy_context_for_tests

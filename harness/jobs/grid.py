@@ -167,14 +167,20 @@ COMMITTED_RUNS = REPO_ROOT / "results" / "runs"
 
 def measured_seconds_per_step(root: Path) -> dict[tuple[str, str], list[float]]:
     """Per (policy, budget), the wall seconds per optimiser step of each finished run under `root`
-    (its work over every session where known, harness.runs.work_cost, else its last session)."""
+    (its work over every session where known, harness.runs.work_cost, else its last session over the
+    steps of that session)."""
     measured: dict[tuple[str, str], list[float]] = defaultdict(list)
     for record, _ in finished_records(root) if Path(root).exists() else []:
         timings = record.timings
         if timings is not None and timings.steps:
             wall, _ = work_cost(record)
-            seconds = timings.seconds_this_session if wall is None else wall
-            measured[(record.identity.policy, record.identity.budget)].append(seconds / timings.steps)
+            seconds, steps = wall, timings.steps
+            if wall is None:  # a resumed run's last session trained only the epochs after its checkpoint
+                resumed_at = record.resumed_at_epochs[-1] if record.resumed_at_epochs else 0
+                seconds = timings.seconds_this_session
+                steps = timings.steps * (1 - resumed_at / record.config.train.epochs)
+            if steps > 0:
+                measured[(record.identity.policy, record.identity.budget)].append(seconds / steps)
     return measured
 
 
