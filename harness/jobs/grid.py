@@ -26,7 +26,6 @@ from harness.suites.base import Suite
 # Mean frames of an expert demonstration when no demo store is cached yet (Meta-World's scripted
 # experts finish in 50-130 steps; the cost estimate of a dry run only).
 FRAMES_PER_DEMO_GUESS = 100
-TRAIN_LOG_UNREADABLE = "its train.jsonl is unreadable; the run resumes from the checkpoint all the same"
 # The dry run lists each run underway (running elsewhere, or to resume) up to this many.
 UNDERWAY_LISTED = 20
 
@@ -101,7 +100,7 @@ class JobState:
         """The share of the job's work still to do (its evaluations spread over its epochs)."""
         if self.kind == "done":
             return 0.0
-        if not self.checkpointed or not self.epoch or not self.epochs:
+        if not self.epoch or not self.epochs:  # no checkpoint, or its epoch unknown
             return 1.0
         return min(1.0, max(0.0, 1.0 - self.epoch / self.epochs))
 
@@ -110,7 +109,8 @@ class JobState:
         if not self.checkpointed:
             return "no checkpoint yet"
         if self.epoch is None:
-            return f"checkpointed (epoch unknown: {TRAIN_LOG_UNREADABLE})"
+            return "checkpointed (epoch unknown: its train.jsonl is unreadable; the run resumes from the " \
+                   "checkpoint all the same)"
         return f"checkpointed at epoch {self.epoch} of {self.epochs}"
 
 
@@ -119,26 +119,22 @@ def job_state(job: TrainJob, out_root: Path) -> JobState:
     lock = Lock(run_dir.lock)
     # Before the record: a run holds its lock while it collects its demos, before it writes one.
     running = lock.is_held_elsewhere()
-    holder = lock.holder() if running else ""
-    epochs = job.config.train.epochs
     try:
         record = run_dir.record()
     except Exception:  # noqa: BLE001 - an unreadable record is reported by the run itself
         record = None
-    if record is None:
-        return JobState("running", epochs=epochs, holder=holder) if running else JobState("new")
     checkpointed = run_dir.checkpoint.exists()
-    if record.config_hash != job.config.hash():
-        # As harness.jobs.runner._prepare_run_dir: nothing trained under the old config starts afresh.
-        if record.status != "complete" and not checkpointed:
-            return JobState("running", epochs=epochs, holder=holder) if running else JobState("new")
-        return JobState("other-config")
-    if record.status == "complete":
+    same_config = record is not None and record.config_hash == job.config.hash()
+    if record is not None and not same_config and (record.status == "complete" or checkpointed):
+        return JobState("other-config")  # as harness.jobs.runner._prepare_run_dir refuses it
+    if same_config and record.status == "complete":
         return JobState("done")
-    if not running and not checkpointed:
-        return JobState("new")
-    return JobState("running" if running else "resume", checkpointed,
-                    _checkpoint_epoch(run_dir) if checkpointed else None, epochs, holder)
+    # The runner would train it: from its checkpoint under this config, else afresh.
+    resumable = same_config and checkpointed
+    epoch = _checkpoint_epoch(run_dir) if resumable else None
+    if running:
+        return JobState("running", resumable, epoch, job.config.train.epochs, lock.holder())
+    return JobState("resume", True, epoch, job.config.train.epochs) if resumable else JobState("new")
 
 
 def _checkpoint_epoch(run_dir: RunDir) -> int | None:
