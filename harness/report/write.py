@@ -10,6 +10,7 @@ Writes into --out:
   learning_curves_<suite>.png  success vs epoch, mean ± std over seeds, per task and policy
   cost_<suite>.md              (with per_task) each row's runs and their wall and CPU hours
   intervals_<suite>.{tex,md}, probability_of_improvement_<suite>.png   (--ci) rliable's intervals
+  vision_comparison_<suite>.md (--ci) each pair of rows compared where both use vision, with a verdict
 Success is in percent; per seed it is the top-k metric of Section 4.1.1 (see harness.evaluate.metrics).
 Inputs besides the runs: `expert_success_<suite>.csv` (from `harness expert-success`) in the runs
 root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench inference`).
@@ -17,7 +18,8 @@ root or results/, and `<runs>/bench/inference_speed.csv` (from `harness bench in
 This module says which tables are written, with what captions; the jobs are beside it: load.py
 (finished runs, their policy code's provenance, their cost), aggregate.py (over seeds, the paper's
 rows, the summary, per-task and cost tables), tables.py (row identities and the comparison tables),
-latex.py (LaTeX and Markdown), figures.py, vision.py (vision reliance), intervals.py (--ci).
+latex.py (LaTeX and Markdown), figures.py, vision.py (vision reliance), intervals.py (--ci),
+vision_comparison.py (--ci: the study's reading rule, applied).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import pandas as pd
 from harness.atomic import write_text_atomic
 from harness.budgets import base_policy
 from harness.errors import HarnessError
-from harness.report import intervals, tables, vision
+from harness.report import intervals, tables, vision, vision_comparison
 from harness.report.aggregate import (
     COST_NOTE,
     aggregate,
@@ -122,6 +124,12 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     if ci:
         for suite in suites:
             written += _write_intervals(writer, runs, suite, out, f"{per_seed}; {NOTES}", older_code)
+            in_suite = current_code_rows(runs[runs.suite == suite])
+            if in_suite.vision.map(bool).any():
+                path = out / f"vision_comparison_{suite}.md"
+                write_text_atomic(path, vision_comparison.comparison_markdown(
+                    vision_comparison.compare_pairs(in_suite), suite))
+                written.append(path)
     if "expert" in names:
         csvs = expert_csvs(runs_root)
         if csvs:
