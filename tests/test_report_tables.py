@@ -163,6 +163,9 @@ def test_a_paper_method_keeps_its_colour_whichever_methods_are_drawn_beside_it()
     alone, beside = method_styles([dp]), method_styles([h3dp, dp, blind, stage])
     assert alone[dp.label()]["color"] == beside[dp.label()]["color"] != beside[h3dp.label()]["color"]
     assert len({style["color"] for style in beside.values()}) == 4  # variants take colours of their own
+    # ... and keep them whatever is drawn beside them (their place in variants.yaml)
+    assert method_styles([stage])[stage.label()]["color"] == beside[stage.label()]["color"]
+    assert method_styles([blind, h3dp])[blind.label()]["color"] == beside[blind.label()]["color"]
     assert len({(style["marker"], style["ls"]) for style in beside.values()}) == 4
 
 

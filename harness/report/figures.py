@@ -17,22 +17,30 @@ DASHES = ("-", "--", "-.", ":")
 
 
 def method_styles(methods: list[RowKey]) -> dict[str, dict]:
-    """Colour, marker, dash and drawing order per method label, shared by every figure. A method of the
-    paper keeps one colour in every report (its place among METHOD_NAMES), whichever others it is drawn
-    beside; variants take the colours after, in the tables' order. Marker and dash differ per row as
-    well: two rows with the same evaluations (the first command's H3DP and DP can both read 0 then
-    40), or one method at two budgets, would otherwise draw one line over the other. Drawn in the
-    tables' order from the bottom up, the first row's solid line lies under the next one's dashes, so
-    both stay visible where they coincide."""
+    """Colour, marker, dash and drawing order per method label, shared by every figure. Each method
+    keeps one colour in every report, whichever others it is drawn beside: a method of the paper its
+    place among METHOD_NAMES in tab10, a variant its place in variants.yaml in the palette after them (so two
+    variants share a colour only when they lie a palette's length apart there); anything else grey.
+    Marker and dash differ per row as well: two rows with the same evaluations (the first command's
+    H3DP and DP can both read 0 then 40), or one method at two budgets, would otherwise draw one line
+    over the other. Drawn in the tables' order from the bottom up, the first row's solid line lies
+    under the next one's dashes, so both stay visible where they coincide."""
     import matplotlib.pyplot as plt
 
+    from harness.budgets import variants
+
     canonical = list(METHOD_NAMES.values())
-    others = list(dict.fromkeys(m.name for m in methods if m.name not in canonical))
+    variant_labels = [variant.get("label", name) for name, variant in variants().items()]
+    palette = [plt.cm.tab10(i) for i in range(len(canonical), 10)] + [plt.cm.Dark2(i) for i in range(8)]
 
-    def colour(name: str) -> int:
-        return canonical.index(name) if name in canonical else len(canonical) + others.index(name)
+    def colour(name: str):
+        if name in canonical:
+            return plt.cm.tab10(canonical.index(name))
+        if name in variant_labels:
+            return palette[variant_labels.index(name) % len(palette)]
+        return "grey"
 
-    return {m.label(): {"color": plt.cm.tab10(colour(m.name) % 10), "marker": MARKERS[i % len(MARKERS)],
+    return {m.label(): {"color": colour(m.name), "marker": MARKERS[i % len(MARKERS)],
                         "ls": DASHES[i % len(DASHES)], "zorder": 3 + i} for i, m in enumerate(methods)}
 
 
