@@ -124,12 +124,7 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
     if ci:
         for suite in suites:
             written += _write_intervals(writer, runs, suite, out, f"{per_seed}; {NOTES}", older_code)
-            in_suite = current_code_rows(runs[runs.suite == suite])
-            if in_suite.vision.map(bool).any():
-                path = out / f"vision_comparison_{suite}.md"
-                write_text_atomic(path, vision_comparison.comparison_markdown(
-                    vision_comparison.compare_pairs(in_suite), suite))
-                written.append(path)
+            written += _write_vision_comparison(runs[runs.suite == suite], suite, out)
     if "expert" in names:
         csvs = expert_csvs(runs_root)
         if csvs:
@@ -234,6 +229,22 @@ def _write_interval_table(writer: TableWriter, methods: pd.DataFrame, suite: str
     if figure is None:
         print(f"{name}: no pair of rows with 2 or more seeds each; probability-of-improvement figure skipped")
     return [figure] if figure else []
+
+
+def _write_vision_comparison(in_suite: pd.DataFrame, suite: str, out: Path) -> list[Path]:
+    """`--ci`: each pair of the current code's rows compared where both use vision (where any run of
+    the suite measured reliance); the rows of older code left out are named below the table."""
+    if not in_suite.vision.map(bool).any():
+        return []
+    current = current_code_rows(in_suite)
+    older = in_suite[~in_suite.index.isin(current.index)]
+    older_rows = [method_of(key).label() for key in dict.fromkeys(zip(older.policy, older.budget, older.note,
+                                                                      strict=True))]
+    path = out / f"vision_comparison_{suite}.md"
+    write_text_atomic(path, vision_comparison.comparison_markdown(
+        vision_comparison.compare_pairs(current), suite, current_code=bool(current.current_code.any()),
+        older_rows=older_rows))
+    return [path]
 
 
 def _empty_ours() -> pd.DataFrame:
