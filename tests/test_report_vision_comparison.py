@@ -145,3 +145,15 @@ def test_too_few_runs_counts_runs_and_tasks_not_ties():
     tasks 1/729. Two runs on one task or two, 1/4 and 1/16; on three, 1/64 < 2.5%."""
     assert vision_comparison.too_few_runs(3, 1) and not vision_comparison.too_few_runs(3, 2)
     assert vision_comparison.too_few_runs(2, 2) and not vision_comparison.too_few_runs(2, 3)
+
+
+def test_the_rules_simulated_studies_reach_the_production_verdicts():
+    """scripts/reading_rule_power.py: a gap no seed could hide is found either way round, through
+    the production comparison."""
+    import numpy as np
+
+    from scripts import reading_rule_power
+
+    rng = np.random.default_rng(0)
+    assert reading_rule_power.one_study(rng, 0.95, 0.0) == "X" and reading_rule_power.one_study(rng, 0.0, 0.95) == "Y"
+    assert 0 <= reading_rule_power.top_k_score(rng, 0.3) <= 100
