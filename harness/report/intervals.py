@@ -158,10 +158,18 @@ def aggregate_table(matrices: dict[RowKey, np.ndarray], tasks: list[str]) -> tup
     return pd.DataFrame(cells).T, pd.DataFrame(means).T
 
 
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """P(X > Y) + P(X = Y)/2 over two (run x task) score matrices, with its stratified-bootstrap
+    interval (IMPROVEMENT_REPS replications): (point, low, high)."""
+    _, metrics = _rliable()
+    point, interval = _estimate((x, y), metrics.probability_of_improvement, IMPROVEMENT_REPS)
+    low, high = interval.ravel()
+    return float(point), float(low), float(high)
+
+
 def improvement_figure(matrices: dict[RowKey, np.ndarray], title: str, path: Path) -> Path | None:
     """P(X > Y) + P(X = Y)/2 with bootstrap intervals for every pair of our methods with 2 or more runs
     (X before Y in the paper's order)."""
-    _, metrics = _rliable()
     pairs = [(x, y) for x, y in itertools.combinations(matrices, 2)
              if matrices[x].shape[0] > 1 and matrices[y].shape[0] > 1]  # one seed has no spread to compare
     if not pairs:
@@ -173,9 +181,8 @@ def improvement_figure(matrices: dict[RowKey, np.ndarray], title: str, path: Pat
 
     estimates = {}
     for x, y in pairs:
-        point, interval = _estimate((matrices[x], matrices[y]), metrics.probability_of_improvement,
-                                    IMPROVEMENT_REPS)
-        estimates[(x, y)] = (float(point), interval.ravel())
+        point, low, high = probability_of_improvement(matrices[x], matrices[y])
+        estimates[(x, y)] = (point, (low, high))
     fig, ax = plt.subplots(figsize=(10, 0.6 * len(pairs) + 1.4))
     for i, (p, (low, high)) in enumerate(estimates.values()):
         ax.errorbar(p, i, xerr=[[p - low], [high - p]], fmt="o", capsize=4, color=plt.cm.tab10(i % 10))

@@ -136,7 +136,6 @@ def compare_pairs(runs: pd.DataFrame) -> list[PairComparison]:
     controls = {key for key, group in groups.items() if _is_control(group.policy.iloc[0])}
     # The controls last: each image row is X against them, the floor.
     rows = [key for key in ordered(groups) if key not in controls] + ordered(controls)
-    _, metrics = intervals._rliable()
     comparisons = []
     for x, y in itertools.combinations(rows, 2):
         if x.budget != y.budget or {x, y} <= controls:
@@ -155,15 +154,13 @@ def compare_pairs(runs: pd.DataFrame) -> list[PairComparison]:
         left_out += _unscored_seeds(groups[x], tasks, "X") + _unscored_seeds(groups[y], tasks, "Y")
         pair = pd.concat([groups[x], groups[y]])
         matrices = intervals.score_matrices(pair[pair.task.isin(tasks)], method_of, tasks).matrices
-        point, interval = intervals._estimate((matrices[x], matrices[y]), metrics.probability_of_improvement,
-                                              intervals.IMPROVEMENT_REPS)
-        low, high = interval.ravel()
         # (the matrices hold fractions: back to percent, without the float noise of the round trip)
         means = tuple((round(100 * float(matrices[x][:, i].mean()), 9), round(100 * float(matrices[y][:, i].mean()), 9))
                       for i in range(len(tasks)))
         too_few = any(too_few_runs(matrices[key].shape[0], len(tasks)) for key in (x, y))
         comparisons.append(PairComparison(x, y, tuple(tasks), (matrices[x].shape[0], matrices[y].shape[0]), means,
-                                          (float(point), float(low), float(high)), too_few, tuple(left_out)))
+                                          intervals.probability_of_improvement(matrices[x], matrices[y]), too_few,
+                                          tuple(left_out)))
     return comparisons
 
 

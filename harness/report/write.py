@@ -47,7 +47,7 @@ from harness.report.figures import learning_curves, method_styles, suite_methods
 from harness.report.latex import TableWriter, console_view, labelled, not_run_here
 from harness.report.load import current_code_rows, expert_csvs, load_runs
 from harness.report.markdown import to_markdown
-from harness.report.tables import method_key, method_of, row_label
+from harness.report.tables import RowKey, method_key, method_of, row_label
 
 # The captions' protocol: what a per-seed number is, how seeds combine (the tables with a std), and
 # what the row notes mean.
@@ -188,10 +188,8 @@ def _write_interval_table(writer: TableWriter, methods: pd.DataFrame, suite: str
     what = "Ablation variants and the methods they vary" if kind else "Our methods"
     current = current_code_rows(methods)
     if not older_code:
-        older = methods[~methods.index.isin(current.index)]
-        for key in dict.fromkeys(zip(older.policy, older.budget, older.note, strict=True)):
-            print(f"{name} intervals: left out {method_of(key).label()}: not the current code "
-                  "(--older-code lets it in)")
+        for row in _older_code_rows(methods, current):
+            print(f"{name} intervals: left out {row.label()}: not the current code (--older-code lets it in)")
         methods = current
     scores = intervals.score_matrices(current, method_of)
     if older_code:
@@ -237,14 +235,18 @@ def _write_vision_comparison(in_suite: pd.DataFrame, suite: str, out: Path) -> l
     if not in_suite.vision.map(bool).any():
         return []
     current = current_code_rows(in_suite)
-    older = in_suite[~in_suite.index.isin(current.index)]
-    older_rows = [method_of(key).label() for key in dict.fromkeys(zip(older.policy, older.budget, older.note,
-                                                                      strict=True))]
+    older_rows = [row.label() for row in _older_code_rows(in_suite, current)]
     path = out / f"vision_comparison_{suite}.md"
     write_text_atomic(path, vision_comparison.comparison_markdown(
         vision_comparison.compare_pairs(current), suite, current_code=bool(current.current_code.any()),
         older_rows=older_rows))
     return [path]
+
+
+def _older_code_rows(methods: pd.DataFrame, current: pd.DataFrame) -> list[RowKey]:
+    """The rows of `methods` that `current` (its current code's rows) leaves out, in their order."""
+    older = methods[~methods.index.isin(current.index)]
+    return [method_of(key) for key in dict.fromkeys(zip(older.policy, older.budget, older.note, strict=True))]
 
 
 def _empty_ours() -> pd.DataFrame:
