@@ -94,6 +94,8 @@ def test_runs_pair_up_by_count_not_by_seed_number_and_every_run_left_out_is_name
     assert scores.matrices[method_key("dp", "cpu")].tolist() == [[0.3, 0.6]]
     assert scores.left_out == ["DP [ours, cpu]: seed 1 on a (as many runs as on its fewest task, b: 1)",
                                "DP [ours, cpu]: seed 2 on a (as many runs as on its fewest task, b: 1)"]
+    # the same, as data (the vision comparison words it its own way from this)
+    assert scores.unscored == {method_key("dp", "cpu"): [intervals.Unscored("a", (1, 2), "b", 1)]}
     lacking = intervals.score_matrices(runs, method_of, tasks=["a", "z"])
     assert not lacking.matrices and lacking.left_out == ["DP [ours, cpu]: no run on z"]
 

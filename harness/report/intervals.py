@@ -70,14 +70,27 @@ def _estimate(scores, func, reps: int | None = None) -> tuple[np.ndarray, np.nda
     return np.asarray(point["x"]), np.asarray(interval["x"])
 
 
+@dataclass(frozen=True)
+class Unscored:
+    """Seeds of one method on one task that its score matrix leaves out: it takes as many runs on
+    each task as on the method's fewest (`fewest_task`, `runs_each`), its lowest seeds first."""
+
+    task: str
+    seeds: tuple[int, ...]
+    fewest_task: str
+    runs_each: int
+
+
 @dataclass
 class ScoreMatrices:
     """Per method, its (run x task) success fractions over the tasks all methods share, and each run
-    or method the matrices leave out, with why (the report prints them)."""
+    or method the matrices leave out, with why (the report prints them; `unscored` holds the runs
+    left out per method as data, for a caller that words them its own way)."""
 
     matrices: dict[RowKey, np.ndarray]
     tasks: list[str]
     left_out: list[str] = field(default_factory=list)
+    unscored: dict[RowKey, list[Unscored]] = field(default_factory=dict)
 
 
 def score_matrices(runs: pd.DataFrame, method_of, tasks: list[str] | None = None) -> ScoreMatrices:
@@ -88,7 +101,7 @@ def score_matrices(runs: pd.DataFrame, method_of, tasks: list[str] | None = None
                  runs.groupby(["policy", "budget", "note"], sort=False)}
     if tasks is None:
         tasks = sorted(set.intersection(*(set(g.task) for g in by_method.values()))) if by_method else []
-    matrices, left_out = {}, []
+    matrices, left_out, unscored = {}, [], {}
     for method, group in by_method.items():
         repeated = group[group.duplicated(["task", "seed"])]
         if not repeated.empty:  # load_runs keeps one run per seed and row
@@ -100,12 +113,13 @@ def score_matrices(runs: pd.DataFrame, method_of, tasks: list[str] | None = None
         per_task = {t: group[group.task == t].sort_values("seed") for t in tasks}
         fewest = min(per_task, key=lambda t: len(per_task[t]))
         runs_each = len(per_task[fewest])
-        for task, g in per_task.items():
-            left_out += [f"{method.label()}: seed {seed} on {task} (as many runs as on its fewest task, "
-                         f"{fewest}: {runs_each})" for seed in g.seed.iloc[runs_each:]]
+        unscored[method] = [Unscored(task, tuple(int(s) for s in g.seed.iloc[runs_each:]), fewest, runs_each)
+                            for task, g in per_task.items() if len(g) > runs_each]
+        left_out += [f"{method.label()}: seed {seed} on {u.task} (as many runs as on its fewest task, "
+                     f"{u.fewest_task}: {u.runs_each})" for u in unscored[method] for seed in u.seeds]
         matrices[method] = np.stack([g.success.to_numpy(dtype=np.float64)[:runs_each] / 100
                                      for g in per_task.values()], axis=1)
-    return ScoreMatrices({m: matrices[m] for m in ordered(matrices)}, list(tasks), left_out)
+    return ScoreMatrices({m: matrices[m] for m in ordered(matrices)}, list(tasks), left_out, unscored)
 
 
 def bounds_at_the_extremes(scores: np.ndarray) -> tuple[bool, bool]:

@@ -116,18 +116,9 @@ def too_few_runs(runs: int, tasks: int) -> bool:
     return (1 / runs) ** (runs * tasks) >= (1 - intervals.CONFIDENCE) / 2
 
 
-def _unscored_seeds(group: pd.DataFrame, tasks: list[str], letter: str) -> list[str]:
-    """The seeds of one row that the score matrix leaves out: it takes as many runs on each task as
-    on the row's fewest (its lowest seeds, as intervals.score_matrices does)."""
-    counts = {task: int((group.task == task).sum()) for task in tasks}
-    fewest = min(counts, key=counts.get)
-    lines = []
-    for task in tasks:
-        seeds = sorted(group[group.task == task].seed)[counts[fewest]:]
-        if seeds:
-            lines.append(f"{task} ({letter}: seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))} "
-                         f"not scored, as many runs as on {fewest}: {counts[fewest]})")
-    return lines
+def _unscored_lines(unscored: list[intervals.Unscored], letter: str) -> list[str]:
+    return [f"{u.task} ({letter}: seed{'s' if len(u.seeds) > 1 else ''} {', '.join(map(str, u.seeds))} "
+            f"not scored, as many runs as on {u.fewest_task}: {u.runs_each})" for u in unscored]
 
 
 def compare_pairs(runs: pd.DataFrame) -> list[PairComparison]:
@@ -151,9 +142,10 @@ def compare_pairs(runs: pd.DataFrame) -> list[PairComparison]:
         if not tasks:
             comparisons.append(PairComparison(x, y, (), (0, 0), (), None, False, tuple(left_out)))
             continue
-        left_out += _unscored_seeds(groups[x], tasks, "X") + _unscored_seeds(groups[y], tasks, "Y")
         pair = pd.concat([groups[x], groups[y]])
-        matrices = intervals.score_matrices(pair[pair.task.isin(tasks)], method_of, tasks).matrices
+        scores = intervals.score_matrices(pair[pair.task.isin(tasks)], method_of, tasks)
+        left_out += _unscored_lines(scores.unscored[x], "X") + _unscored_lines(scores.unscored[y], "Y")
+        matrices = scores.matrices
         # (the matrices hold fractions: back to percent, without the float noise of the round trip)
         means = tuple((round(100 * float(matrices[x][:, i].mean()), 9), round(100 * float(matrices[y][:, i].mean()), 9))
                       for i in range(len(tasks)))
