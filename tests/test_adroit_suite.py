@@ -302,3 +302,16 @@ def test_expert_success_checks_every_tasks_expert_before_measuring(tmp_path, mon
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: no expert for door, hammer here: ") and "unreadable" in err[0]
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("suite_name", ["adroit", "robosuite"])
+def test_a_config_naming_a_task_the_simulator_lacks_is_refused_as_the_suite_is_built(suite_name):
+    from harness import registry
+    from harness.errors import HarnessError
+    from harness.suites.base import SuiteConfig
+
+    pytest.importorskip(suite_name if suite_name == "robosuite" else "gymnasium_robotics")
+    config = SuiteConfig.packaged(suite_name)
+    groups = {**config.groups, "extra": ["juggle"]}
+    with pytest.raises(HarnessError, match=f"suite {suite_name}: no .* environment for juggle; known: "):
+        registry.get("suites", suite_name)(dataclasses.replace(config, groups=groups))

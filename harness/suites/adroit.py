@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 
 from harness import gl
-from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.suites.base import Suite, SuiteConfig, read_simulator_options
 from harness.suites.mujoco_camera import MujocoSuiteEnv
@@ -125,21 +124,12 @@ class AdroitSuite(Suite):
     """Adroit (gymnasium-robotics, MuJoCo): Door, Hammer, Pen (the paper's) and Relocate; RGB-D."""
 
     config_name = "adroit"
+    env_type = AdroitEnv
     options_type = AdroitOptions
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
-        unknown = sorted(set(self.tasks) - set(TASKS))
-        if unknown:
-            raise HarnessError(f"suite {self.name}: no Adroit environment for {', '.join(unknown)}; "
-                               f"known: {', '.join(TASKS)}")
-
-    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
-                 camera: str | None = None) -> AdroitEnv:
-        self.check_task(task)
-        return AdroitEnv(task, self.config, render=render,
-                         image_size=tuple(image_size or native_image_size(self.name)),
-                         camera=camera or self.config.camera)
+        self.check_simulator_has(TASKS, "Adroit")
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("gymnasium-robotics", "gymnasium", "mujoco")}

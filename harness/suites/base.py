@@ -11,6 +11,7 @@ Observations are plain dicts of numpy arrays, the same for every simulator:
 from __future__ import annotations
 
 import abc
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any, TypeVar
@@ -18,6 +19,7 @@ from typing import Any, TypeVar
 import numpy as np
 import yaml
 
+from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.schema import check_keys, from_mapping, load_yaml
 
@@ -239,6 +241,9 @@ class Suite(abc.ABC):
 
     config_name: str
     options_type: type = NoSimulatorOptions  # the dataclass its `simulator_options` must fit
+    # make_env builds env_type(task, config, render=..., image_size=..., camera=...); its module
+    # imports the simulator only when an env is built
+    env_type: type[SuiteEnv]
 
     def __init__(self, config: SuiteConfig | None = None):
         self.config = config or SuiteConfig.packaged(self.config_name)
@@ -296,10 +301,20 @@ class Suite(abc.ABC):
         does not say."""
         return None
 
-    @abc.abstractmethod
+    def check_simulator_has(self, known: Collection[str], simulator: str) -> None:
+        """Refuse, as the suite is built, a config naming a task the simulator has no environment for."""
+        unknown = sorted(set(self.tasks) - set(known))
+        if unknown:
+            raise HarnessError(f"suite {self.name}: no {simulator} environment for {', '.join(unknown)}; "
+                               f"known: {', '.join(known)}")
+
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
                  camera: str | None = None) -> SuiteEnv:
-        """Build the env for one task (imports the simulator here, not at module import)."""
+        """Build the env for one task, at the suite's native image size and camera unless told."""
+        self.check_task(task)
+        return self.env_type(task, self.config, render=render,
+                             image_size=tuple(image_size or native_image_size(self.name)),
+                             camera=camera or self.config.camera)
 
     def unavailable(self) -> str | None:
         """Why this suite cannot run here (its simulator or assets missing), or None."""

@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.provenance import REPO_ROOT
 from harness.schema import from_mapping
@@ -220,6 +219,7 @@ class ManiSkillSuite(Suite):
     """ManiSkill3 on the CPU: PickCube, StackCube, PegInsertionSide (grasp / align), TurnFaucet."""
 
     config_name = "maniskill"
+    env_type = ManiSkillEnv
     options_type = ManiSkillOptions
 
     def __init__(self, config: SuiteConfig | None = None):
@@ -232,13 +232,6 @@ class ManiSkillSuite(Suite):
 
     def episode_cap(self, task: str) -> int:
         return self._specs[self.check_task(task)].max_episode_steps
-
-    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
-                 camera: str | None = None) -> ManiSkillEnv:
-        self.check_task(task)
-        return ManiSkillEnv(task, self.config, render=render,
-                            image_size=tuple(image_size or native_image_size(self.name)),
-                            camera=camera or self.config.camera)
 
     def task_unavailable(self, task: str) -> str | None:
         return self._specs[self.check_task(task)].missing()

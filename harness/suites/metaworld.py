@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 
 from harness import gl
-from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.suites.base import Suite, SuiteConfig
 from harness.suites.mujoco_camera import MujocoSuiteEnv
@@ -78,13 +77,7 @@ class MetaWorldSuite(Suite):
     """Meta-World v3 (MuJoCo): 21 paper tasks in Medium/Hard/Hard++ plus easy tasks; RGB-D."""
 
     config_name = "metaworld"
-
-    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
-                 camera: str | None = None) -> MetaWorldEnv:
-        self.check_task(task)
-        return MetaWorldEnv(task, self.config, render=render,
-                            image_size=tuple(image_size or native_image_size(self.name)),
-                            camera=camera or self.config.camera)
+    env_type = MetaWorldEnv
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("metaworld", "mujoco", "gymnasium")}

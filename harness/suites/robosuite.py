@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from harness import gl
-from harness.budgets import native_image_size
 from harness.errors import HarnessError
 from harness.suites.base import Suite, SuiteConfig, read_simulator_options
 from harness.suites.mujoco_camera import MujocoSuiteEnv
@@ -153,21 +152,12 @@ class RobosuiteSuite(Suite):
     """robosuite 1.5 (MuJoCo), Panda with OSC_POSE: Lift, Stack, PickPlaceCan, Door; RGB-D."""
 
     config_name = "robosuite"
+    env_type = RobosuiteEnv
     options_type = RobosuiteOptions
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
-        unknown = sorted(set(self.tasks) - set(TASKS))
-        if unknown:
-            raise HarnessError(f"suite {self.name}: no robosuite environment for {', '.join(unknown)}; "
-                               f"known: {', '.join(TASKS)}")
-
-    def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
-                 camera: str | None = None) -> RobosuiteEnv:
-        self.check_task(task)
-        return RobosuiteEnv(task, self.config, render=render,
-                            image_size=tuple(image_size or native_image_size(self.name)),
-                            camera=camera or self.config.camera)
+        self.check_simulator_has(TASKS, "robosuite")
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("robosuite", "mujoco")}
