@@ -182,3 +182,11 @@ def test_the_figures_of_a_many_task_study_wrap_into_rows(tmp_path):
     for name in ("success_by_layout_metaworld.png", "learning_curves_metaworld.png"):
         height, width = imread(tmp_path / name).shape[:2]
         assert width / height < 2.5, (name, width, height)
+
+
+def test_success_panels_share_one_axis_fitted_to_the_highest_curve():
+    """A study at a few percent drawn on 0-100% is flat lines at the bottom: the axis ends at the
+    next 10% above the highest mean + std, between 10% and 100%."""
+    from harness.report.figures import success_axis_top
+
+    assert [success_axis_top(h) for h in (0.0, 4.0, 9.0, 12.5, 25.0, 95.0, 100.0)] == [10, 10, 10, 20, 30, 100, 100]

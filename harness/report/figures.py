@@ -3,6 +3,7 @@ where runs measured it), in one style per method shared by every figure."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pandas as pd
@@ -49,9 +50,17 @@ def suite_methods(df: pd.DataFrame) -> list[RowKey]:
     return ordered(method_key(*k) for k in dict.fromkeys(zip(df.policy, df.budget, df.note, strict=True)))
 
 
+def success_axis_top(highest: float) -> float:
+    """The top of every success panel of a figure: the next 10% above its highest mean + std (at
+    least 10%, at most 100%), one for all panels so they compare at a glance. A study whose policies
+    succeed below 20% drawn on 0-100% shows nothing but flat lines at the bottom."""
+    return float(min(100, max(10, 10 * math.ceil((highest + 1) / 10))))
+
+
 def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
-    """Success against epoch per task, mean ± std over seeds; where runs measured vision reliance,
-    each task's panel has a reliance panel beside it (against training step)."""
+    """Success against epoch per task, mean ± std over seeds, on one success axis for every panel
+    (success_axis_top); where runs measured vision reliance, each task's panel has a reliance panel
+    beside it (against training step)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -64,6 +73,7 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
     fig, panels = task_grid(len(tasks), per_task, (4.5, 3.4), min_width=7.0)
     methods = suite_methods(df)
     styles = method_styles(methods)
+    highest = 0.0
     for index, task in enumerate(tasks):
         ax = panels[index * per_task]
         for (policy, budget, note), group in df[df.task == task].groupby(["policy", "budget", "note"]):
@@ -73,12 +83,12 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
             label = method_key(policy, budget, note).label()
             ax.plot(mean.index, mean.values, ms=4, mfc="none", label=label, **styles[label])
             ax.fill_between(mean.index, mean - std, mean + std, color=styles[label]["color"], alpha=0.2)
+            highest = max(highest, float((mean + std).max()))
             if with_vision:
                 vision.draw_reliance(panels[index * per_task + 1], group, styles[label], label)
         ax.set_title(task)
         ax.set_xlabel("epoch")
         ax.set_ylabel("success (%)")
-        ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
         if with_vision:
             reliance = panels[index * per_task + 1]
@@ -87,6 +97,9 @@ def learning_curves(runs: pd.DataFrame, suite: str, out: Path) -> Path:
             reliance.set_ylabel("(shuffled - true) / true loss")
             reliance.axhline(0, color="black", lw=0.8)
             reliance.grid(alpha=0.3)
+    top = success_axis_top(highest)
+    for index in range(len(tasks)):
+        panels[index * per_task].set_ylim(-0.03 * top, 1.03 * top)
     # One legend for the figure, below the panels, in the tables' method order.
     handles = {h.get_label(): h for ax in panels for h in ax.get_lines() if not h.get_label().startswith("_")}
     labels = [m.label() for m in methods if m.label() in handles]
