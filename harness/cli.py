@@ -345,6 +345,13 @@ def cmd_analyze_spectrum(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze_reliance(args: argparse.Namespace) -> int:
+    from harness.evaluate.input_reliance import analyze_reliance
+
+    analyze_reliance(Path(args.run), args.device)
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from harness.report.write import write_report
 
@@ -544,9 +551,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=_count(1, 100_000), default=64, help="observation windows from the run's demos")
     p.add_argument("--out", help="output directory (default: RUN/analysis)")
     p.set_defaults(func=cmd_analyze_spectrum)
+    p = analyze.add_parser("reliance", help="the final weights' loss with each input shuffled on its own "
+                           "(RGB, depth, point cloud, proprioception) on the run's held-out windows")
+    p.add_argument("--run", required=True, help="a finished run directory whose budget probes vision")
+    p.add_argument("--device", type=_device, default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA when present)")
+    p.set_defaults(func=cmd_analyze_reliance)
 
     p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs and "
-                       "re-evaluations; never weights) into a folder to commit, laid out as a results store")
+                       "re-evaluations, reliance by input; never weights) into a folder to commit, laid out as a results store")
     p.add_argument("--runs", default="runs", help="a results store (default: runs)")
     p.add_argument("--into", required=True, help="the folder to copy into, e.g. results/<study>; a file already "
                    "there that differs is an error, and nothing is copied")

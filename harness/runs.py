@@ -12,6 +12,7 @@
         eval_weights.pt      weights handed to evaluation worker processes
         eval_<N>[_<mode>].json  re-evaluations (`harness eval`)
         videos/*.mp4
+        reliance_by_input.json  `harness analyze reliance`: the final weights' reliance on each input
         analysis/            `harness analyze spectrum` output
         tensorboard/, wandb/ the optional logger's files
 
@@ -385,6 +386,7 @@ class RunDir:
         self.videos = self.path / "videos"
         self.tensorboard = self.path / "tensorboard"
         self.analysis = self.path / "analysis"
+        self.reliance_by_input = self.path / "reliance_by_input.json"
         self.lock = self.path / ".lock"
 
     @classmethod
@@ -403,10 +405,12 @@ class RunDir:
 
     def record_files(self) -> list[Path]:
         """The files that describe the run and are small enough to commit: its logs, its
-        re-evaluations and run.json, last (a copy cut short in between holds no record). Never
-        weights, checkpoints, videos or a dashboard's files."""
+        re-evaluations, its reliance by input and run.json, last (a copy cut short in between holds no
+        record). Never weights, checkpoints, videos or a dashboard's files."""
         logs = [path for path in (self.eval_log, self.train_log, self.vision_log) if path.exists()]
-        return logs + sorted(path for path in self.path.glob("eval_*.json") if not path.is_dir()) + [self.record_path]
+        analyses = [self.reliance_by_input] if self.reliance_by_input.exists() else []
+        return (logs + sorted(path for path in self.path.glob("eval_*.json") if not path.is_dir()) + analyses
+                + [self.record_path])
 
     def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
         return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"

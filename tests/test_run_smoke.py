@@ -44,6 +44,31 @@ def test_runs_record_vision_reliance_and_layouts(smoke_run):
     assert (report / "success_by_layout_smoke.png").exists()
 
 
+def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_run, capsys):
+    """`harness analyze reliance` shuffles each input alone on the run's own held-out windows: its
+    all-visual row is training's last probe to the digit, the blind control's one row is its
+    proprioception (which it reads), and `harness export` carries the file."""
+    from harness.runs import RunDir, read_record
+
+    _, root = smoke_run
+    base = root / "runs" / "smoke" / "button-press-topdown"
+    run = base / "dp_depth" / "smoke" / "seed_0"
+    assert main(["analyze", "reliance", "--run", str(run), "--device", "cpu"]) == 0
+    assert "training's last probe" in capsys.readouterr().out
+    written = json.loads((run / "reliance_by_input.json").read_text())
+    rows = {tuple(row["keys"]): row for row in written["rows"]}
+    assert list(rows) == [("rgb",), ("depth",), ("proprio",), ("rgb", "depth")]
+    final = read_record(run / "run.json").vision_final
+    assert rows[("rgb", "depth")]["reliance"] == pytest.approx(final.reliance, abs=1e-6)
+    assert written["recorded_reliance"] == final.reliance and written["windows"] == final.windows
+    assert rows[("proprio",)]["reliance"] > 0.05  # at this budget it acts from proprioception
+    assert run / "reliance_by_input.json" in RunDir(run).record_files()
+    blind = base / "dp-blind" / "smoke" / "seed_0"
+    assert main(["analyze", "reliance", "--run", str(blind), "--device", "cpu"]) == 0
+    blind_rows = json.loads((blind / "reliance_by_input.json").read_text())["rows"]
+    assert [row["keys"] for row in blind_rows] == [["proprio"]] and blind_rows[0]["reliance"] > 0.05
+
+
 def test_run_writes_complete_records(smoke_run):
     rc, root = smoke_run
     assert rc == 0

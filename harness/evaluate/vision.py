@@ -21,6 +21,7 @@ forked RNG (training's random stream is given back as it was).
 
 from __future__ import annotations
 
+import contextlib
 import time
 from dataclasses import dataclass
 
@@ -126,38 +127,72 @@ def _relative_increase(true_errors, shuffled_errors: list) -> tuple[float, float
     return float(values.mean()), float(values.std())
 
 
+@contextlib.contextmanager
+def _in_eval_mode(policy):
+    was_training = policy.training
+    policy.eval()
+    try:
+        yield
+    finally:
+        policy.train(was_training)
+
+
+def _forked_rng(device):
+    """Training's random stream, given back as it was when the probe ends."""
+    import torch
+
+    return torch.random.fork_rng(devices=[torch.device(device).index or 0] if str(device).startswith("cuda") else [])
+
+
+@dataclass(frozen=True)
+class Shuffled:
+    """The loss with some observation keys taken from other windows, against the true loss."""
+
+    reliance: float  # mean over derangements of (shuffled - true) / true
+    reliance_std: float
+    loss_true: float
+    loss_shuffled: float  # mean over derangements
+    reliance_by_stage: tuple[float, ...]  # per denoising stage, where the policy has stages
+
+
+def shuffle_reliance(policy, windows: HeldOutWindows, config: VisionProbeConfig, keys: tuple[str, ...],
+                     device="cpu") -> Shuffled:
+    """How much the policy's own loss on `windows` rises when `keys` are deranged across windows (every
+    other key kept; the same derangements, noise and timesteps whichever keys), in eval mode, without
+    gradients, inside a forked RNG (the policy's mode and training's random stream are given back)."""
+    import torch
+
+    rng = np.random.default_rng(WINDOW_SEED + 1)
+    batch_size = config.batch_size
+    orders = [torch.from_numpy(derangement(len(windows), rng)) for _ in range(config.shuffles)]
+    deranged = [{key: value[order] if key in keys else value for key, value in windows.batch.items()}
+                for order in orders]
+    with _in_eval_mode(policy), torch.no_grad(), _forked_rng(device):
+        true_errors, steps = denoising_errors(policy.compute_loss, windows.batch, batch_size, device)
+        shuffled = [denoising_errors(policy.compute_loss, batch, batch_size, device)[0] for batch in deranged]
+        by_stage: tuple[float, ...] = ()
+        stage = policy.denoising_stage(steps) if steps is not None else None
+        if stage is not None:
+            staged_true, _ = denoising_errors(policy.staged_loss, windows.batch, batch_size, device)
+            staged = [denoising_errors(policy.staged_loss, batch, batch_size, device)[0] for batch in deranged]
+            by_stage = tuple(_relative_increase(staged_true[stage == k], [s[stage == k] for s in staged])[0]
+                             for k in range(int(stage.max()) + 1))
+    reliance, reliance_std = _relative_increase(true_errors, shuffled)
+    return Shuffled(reliance, reliance_std, float(true_errors.mean()),
+                    float(np.mean([float(s.mean()) for s in shuffled])), by_stage)
+
+
 def measure(policy, windows: HeldOutWindows, config: VisionProbeConfig, epoch: int, step: int,
             device="cpu") -> VisionReliance:
     """Vision reliance of `policy` (its current weights) on `windows`; see the module docstring."""
     import torch
 
     started, cpu_started = time.perf_counter(), time.process_time()
-    was_training = policy.training
-    policy.eval()
-    devices = [torch.device(device).index or 0] if str(device).startswith("cuda") else []
-    rng = np.random.default_rng(WINDOW_SEED + 1)
-    batch_size = config.batch_size
-    orders = [torch.from_numpy(derangement(len(windows), rng)) for _ in range(config.shuffles)]
-    deranged = [{key: value[order] if key in policy.visual_keys else value for key, value in windows.batch.items()}
-                for order in orders]
-    try:
-        with torch.no_grad(), torch.random.fork_rng(devices=devices):
-            true_errors, steps = denoising_errors(policy.compute_loss, windows.batch, batch_size, device)
-            shuffled = [denoising_errors(policy.compute_loss, batch, batch_size, device)[0] for batch in deranged]
-            by_stage: tuple[float, ...] = ()
-            stage = policy.denoising_stage(steps) if steps is not None else None
-            if stage is not None:
-                staged_true, _ = denoising_errors(policy.staged_loss, windows.batch, batch_size, device)
-                staged = [denoising_errors(policy.staged_loss, batch, batch_size, device)[0] for batch in deranged]
-                by_stage = tuple(_relative_increase(staged_true[stage == k], [s[stage == k] for s in staged])[0]
-                                 for k in range(int(stage.max()) + 1))
-            feature_std, relative_std = _feature_spread(policy, windows.batch, batch_size, device)
-    finally:
-        policy.train(was_training)
-    reliance, reliance_std = _relative_increase(true_errors, shuffled)
-    true_loss = float(true_errors.mean())
-    return VisionReliance(epoch=epoch, step=step, reliance=reliance, reliance_std=reliance_std,
-                          loss_true=true_loss, loss_shuffled=float(np.mean([float(s.mean()) for s in shuffled])),
-                          windows=len(windows), reliance_by_stage=by_stage, feature_std=feature_std,
+    shuffled = shuffle_reliance(policy, windows, config, policy.visual_keys, device)
+    with _in_eval_mode(policy), torch.no_grad(), _forked_rng(device):
+        feature_std, relative_std = _feature_spread(policy, windows.batch, config.batch_size, device)
+    return VisionReliance(epoch=epoch, step=step, reliance=shuffled.reliance, reliance_std=shuffled.reliance_std,
+                          loss_true=shuffled.loss_true, loss_shuffled=shuffled.loss_shuffled,
+                          windows=len(windows), reliance_by_stage=shuffled.reliance_by_stage, feature_std=feature_std,
                           feature_relative_std=relative_std, seconds=time.perf_counter() - started,
                           cpu_seconds=time.process_time() - cpu_started)
