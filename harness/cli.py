@@ -557,8 +557,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", type=_device, default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA when present)")
     p.set_defaults(func=cmd_analyze_reliance)
 
-    p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs and "
-                       "re-evaluations, reliance by input; never weights) into a folder to commit, laid out as a results store")
+    p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs, "
+                       "re-evaluations and reliance by input; never weights) into a folder to commit, laid out "
+                       "as a results store")
     p.add_argument("--runs", default="runs", help="a results store (default: runs)")
     p.add_argument("--into", required=True, help="the folder to copy into, e.g. results/<study>; a file already "
                    "there that differs is an error, and nothing is copied")
