@@ -346,7 +346,7 @@ def cmd_analyze_spectrum(args: argparse.Namespace) -> int:
 
 
 def cmd_analyze_reliance(args: argparse.Namespace) -> int:
-    from harness.evaluate.input_reliance import analyze_reliance
+    from harness.report.input_reliance import analyze_reliance
 
     analyze_reliance(Path(args.run), args.device)
     return 0

@@ -204,6 +204,46 @@ class VisionReliance:
 
 
 @dataclass(frozen=True)
+class KeysShuffled:
+    """The held-out loss's relative rise with `keys` taken from other windows (harness.report.input_reliance)."""
+
+    keys: tuple[str, ...]
+    reliance: float
+    reliance_std: float
+    reliance_by_stage: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class InputReliance:
+    """What `harness analyze reliance` writes (reliance_by_input.json)."""
+
+    epoch: int
+    step: int
+    windows: int
+    shuffles: int
+    vision_dataset_hash: str
+    loss_true: float
+    rows: tuple[KeysShuffled, ...]
+    recorded_reliance: float | None  # the run's last probe; None where training measured none
+    code_sha: str  # the checkout that measured this (the run's own code is in its record)
+    device: str
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, values: dict, where: str) -> InputReliance:
+        if not isinstance(values, dict) or not isinstance(values.get("rows"), list):
+            raise HarnessError(f"{where}: not a reliance-by-input record")
+        rows = tuple(from_mapping(KeysShuffled, row, f"{where}: rows[{i}]") for i, row in enumerate(values["rows"]))
+        return dataclasses.replace(from_mapping(cls, {**values, "rows": ()}, where), rows=rows)
+
+    def reliance_on(self, key: str) -> float | None:
+        """The reliance with `key` alone shuffled; None where the policy has no such input."""
+        return next((row.reliance for row in self.rows if row.keys == (key,)), None)
+
+
+@dataclass(frozen=True)
 class Layout:
     """Where an episode's task object starts (Suite.task_object_position), by the episode's seed."""
 
@@ -417,6 +457,16 @@ class RunDir:
 
     def record(self) -> RunRecord | None:
         return read_record(self.record_path) if self.record_path.exists() else None
+
+    def input_reliance(self) -> InputReliance | None:
+        """`harness analyze reliance`'s record of this run; None where it has none."""
+        if not self.reliance_by_input.exists():
+            return None
+        try:
+            values = json.loads(self.reliance_by_input.read_text())
+        except (OSError, ValueError) as exc:
+            raise HarnessError(f"{self.reliance_by_input} cannot be read ({exc.__class__.__name__})") from exc
+        return InputReliance.from_json(values, str(self.reliance_by_input))
 
     def write_record(self, record: RunRecord) -> None:
         record.updated = now()

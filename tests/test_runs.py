@@ -53,3 +53,22 @@ def test_committed_histories_read_as_typed_rows_and_write_back_the_same_lines():
     assert logs
     with pytest.raises(HarnessError, match="should be int"):
         Evaluation.from_json({"epoch": "1", "step": 3, "success_rate": 0.5}, "a row")
+
+
+def test_reliance_by_input_round_trips_and_a_damaged_file_is_one_clear_error(tmp_path):
+    from harness.runs import InputReliance, KeysShuffled, RunDir
+
+    rows = (KeysShuffled(("rgb",), 1.1, 0.1, (0.0, 0.7)), KeysShuffled(("depth",), 8.2, 0.6, (0.0, 2.2)),
+            KeysShuffled(("rgb", "depth"), 11.1, 0.7, (0.0, 2.4)))
+    written = InputReliance(150, 6450, 256, 3, "ab" * 32, 0.031, rows, 11.1, "c0ffee", "cpu")
+    run = RunDir(tmp_path)
+    assert run.input_reliance() is None
+    run.reliance_by_input.write_text(json.dumps(written.to_json()))
+    read = run.input_reliance()
+    assert read == written and read.reliance_on("depth") == 8.2 and read.reliance_on("proprio") is None
+    run.reliance_by_input.write_text('{"rows": [{"keys": ["rgb"], "reliance": 1.0}]}')
+    with pytest.raises(HarnessError, match="reliance_by_input.json: rows\\[0\\]"):
+        run.input_reliance()
+    run.reliance_by_input.write_text("{")
+    with pytest.raises(HarnessError, match="cannot be read"):
+        run.input_reliance()

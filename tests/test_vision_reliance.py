@@ -203,8 +203,8 @@ def test_each_input_is_shuffled_alone_and_a_key_the_same_in_every_window_moves_n
     only a key whose value is the same in every window (the spot store's depth, all ones) leaves the
     loss as it was, to the digit; shuffling the images moves it, and all visual keys together
     give training's probe."""
-    from harness.evaluate.input_reliance import key_groups
     from harness.evaluate.vision import shuffle_reliance
+    from harness.report.input_reliance import key_groups
 
     assert key_groups(("rgb", "depth", "proprio"), ("rgb", "depth")) == [
         ("rgb",), ("depth",), ("proprio",), ("rgb", "depth")]

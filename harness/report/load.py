@@ -16,7 +16,7 @@ from harness import provenance, registry
 from harness.budgets import base_policy, resolve
 from harness.errors import HarnessError
 from harness.provenance import REPO_ROOT
-from harness.runs import run_records, work_cost
+from harness.runs import RunDir, run_records, work_cost
 
 
 def provenance_note(policy_provenance: dict) -> str:
@@ -197,6 +197,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
                      "vision": record.vision, "layouts": record.layouts,
+                     "inputs": RunDir(path).input_reliance(),
                      **run_cost(record), "path": str(path)})
     frame = pd.DataFrame(rows)
     if frame.empty:

@@ -55,6 +55,35 @@ def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFra
     return cells_frame.fillna("—"), means_frame
 
 
+INPUT_ORDER = ("rgb", "depth", "point_cloud", "proprio")
+
+
+def input_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: our methods; per task and input, the final weights' reliance with that input alone
+    shuffled (`harness analyze reliance`), mean ± std over seeds; only runs that were analysed."""
+    df = runs[(runs.suite == suite) & runs.inputs.notna()]
+    tasks = list(dict.fromkeys(df.task))
+    keys = [key for key in INPUT_ORDER if any(i.reliance_on(key) is not None for i in df.inputs)]
+    cells, means = {}, {}
+    for (policy, budget, note), group in df.groupby(["policy", "budget", "note"], sort=False):
+        key = method_key(policy, budget, note)
+        cells[key], means[key] = {}, {}
+        for task in tasks:
+            for name in keys:
+                analysed = group[group.task == task].inputs
+                values = pd.Series([i.reliance_on(name) for i in analysed], dtype=float).dropna()
+                if values.empty:
+                    continue
+                spread = f" ± {values.std(ddof=0):.2f}" if len(values) > 1 else ""
+                cells[key][f"{task}: {name}"] = f"{values.mean():+.2f}{spread} (n={len(values)})"
+                means[key][f"{task}: {name}"] = values.mean()
+    rows = ordered(cells)
+    columns = [f"{task}: {name}" for task in tasks for name in keys]
+    cells_frame = pd.DataFrame.from_dict({k: cells[k] for k in rows}, orient="index").reindex(columns=columns)
+    means_frame = pd.DataFrame.from_dict({k: means[k] for k in rows}, orient="index").reindex(columns=columns)
+    return cells_frame.fillna("—"), means_frame
+
+
 def draw_reliance(ax, group: pd.DataFrame, style: dict, label: str) -> None:
     """One method's reliance against training step on a task's panel: mean ± std over its seeds."""
     curves = pd.DataFrame([{probe.step: probe.reliance for probe in vision} for vision in group.vision if vision])

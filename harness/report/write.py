@@ -114,6 +114,13 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
                              "across windows (harness.evaluate.vision; ~0: the policy acts from proprioception "
                              "alone), mean $\\pm$ std over seeds, beside the runs' mean success. " + per_seed,
                              paper_delta=False)
+            if runs[runs.suite == suite].inputs.notna().any():
+                cells, means = vision.input_table(runs, suite, method_key)
+                writer.table(f"vision_inputs_{suite}", cells, means, "Reliance by input (not a paper table): "
+                             "the final weights' relative rise of the held-out loss with one input alone shuffled "
+                             "across windows, the others kept (`harness analyze reliance`; its visual inputs "
+                             "together give the vision reliance above), mean $\\pm$ std over the seeds analysed. "
+                             + per_seed, paper_delta=False)
             layout_figure = vision.success_by_layout(runs, suite, out, method_key,
                                                      method_styles(suite_methods(runs[runs.suite == suite])))
             if layout_figure is not None:

@@ -11,46 +11,16 @@ was p-masked against still carries. Written to the run's `reliance_by_input.json
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 from harness.atomic import write_json_atomic
 from harness.errors import HarnessError
+from harness.runs import InputReliance, KeysShuffled
 
 # The run's last probe and this analysis's all-visual row measure the same thing on the same windows;
 # they may differ only by float noise (another torch build or thread count orders sums differently).
 SAME_PROBE_TOLERANCE = 1e-4
-
-
-@dataclass(frozen=True)
-class KeysShuffled:
-    """The loss's rise with `keys` taken from other windows."""
-
-    keys: tuple[str, ...]
-    reliance: float
-    reliance_std: float
-    reliance_by_stage: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class InputReliance:
-    """What `harness analyze reliance` writes (reliance_by_input.json)."""
-
-    epoch: int
-    step: int
-    windows: int
-    shuffles: int
-    vision_dataset_hash: str
-    loss_true: float
-    rows: tuple[KeysShuffled, ...]
-    recorded_reliance: float | None  # the run's last probe; None where training measured none
-    code_sha: str  # the checkout that measured this (the run's own code is in its record)
-    device: str
-
-    def to_json(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 def key_groups(obs_keys: tuple[str, ...], visual_keys: tuple[str, ...]) -> list[tuple[str, ...]]:
