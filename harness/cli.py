@@ -554,7 +554,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = analyze.add_parser("reliance", help="the final weights' loss with each input shuffled on its own "
                            "(RGB, depth, point cloud, proprioception) on the run's held-out windows")
     p.add_argument("--run", required=True, help="a finished run directory whose budget probes vision")
-    p.add_argument("--device", type=_device, default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA when present)")
+    p.add_argument("--device", type=_device, help=f"{DEVICE_CHOICES} (default: the one the run trained on, where "
+                   "the probe's noise was drawn)")
     p.set_defaults(func=cmd_analyze_reliance)
 
     p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs, "

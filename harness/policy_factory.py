@@ -52,3 +52,11 @@ def policy_source_files(policy: str) -> tuple[str, ...]:
 
     module = registry.module_of("policies", base_policy(policy))
     return provenance.source_files(module) if module else ()
+
+
+def policy_source_hash(policy: str) -> str | None:
+    """The hash of a policy's source files in this checkout; None for a policy from outside it."""
+    from harness import provenance
+
+    files = policy_source_files(policy)
+    return provenance.source_hash(files) if files else None

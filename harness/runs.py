@@ -653,6 +653,8 @@ def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, 
     except Exception as exc:  # truncated, foreign or garbage files all end here
         raise HarnessError(f"{run_dir.weights} cannot be loaded ({exc.__class__.__name__}); "
                            "re-run training with `harness train` to rewrite it") from exc
+    if policy.training_phases:  # finished weights are the last phase's (CARP: its loss is the transformer's)
+        policy.set_phase(policy.training_phases[-1])
     return FinishedRun(run_dir, record, config, suite, context, policy.to(device).eval(), dataset)
 
 

@@ -93,7 +93,7 @@ def copy_run_as_current_code(source, destination):
     import json
     import shutil
 
-    from harness.jobs.runner import policy_source_hash
+    from harness.policy_factory import policy_source_hash
 
     shutil.copytree(source, destination)
     path = destination / "run.json"

@@ -153,6 +153,9 @@ def test_one_trainer_runs_both_phases_and_each_moves_only_its_parameters(tmp_pat
     assert all(epoch == 0 or epoch > tokenizer_end for epoch in evaluated)  # no evaluation of a bare tokenizer
     ema = trainer.eval_policy()
     torch.testing.assert_close(ema.tokenizer.quantizer.codebooks, policy.tokenizer.quantizer.codebooks)
+    # The copy that is evaluated and probed for vision reliance follows the phase: in the tokenizer's
+    # phase its loss never reads an observation, and every probe of the transformer read 0.
+    assert ema.phase == "policy" and not ema.tokenizer.training
 
 
 def test_budget_phases_must_match_the_policys(tmp_path):

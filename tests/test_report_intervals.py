@@ -271,7 +271,7 @@ def test_code_status_reads_git():
 
 def test_a_record_of_todays_policy_files_is_current_even_from_a_dirty_tree():
     """A run records the hash of its policy's source files; the report compares it with today's."""
-    from harness.jobs.runner import policy_source_hash
+    from harness.policy_factory import policy_source_hash
     from harness.report.load import code_note
     from harness.runs import finished_records
 
@@ -332,7 +332,7 @@ def test_a_seed_recorded_with_and_without_its_policy_hash_counts_once(tmp_path, 
     code, it carries today's hash, so a rerun of its seed that records the hash repeats it."""
     import json
 
-    from harness.jobs.runner import policy_source_hash
+    from harness.policy_factory import policy_source_hash
     from harness.provenance import code_sha
     from harness.report.aggregate import aggregate
     from harness.report.load import load_runs
@@ -385,7 +385,7 @@ def test_ablation_variants_get_their_own_intervals_beside_the_method_they_vary(t
     the method it varies, so "which component counts" gets the same statistics."""
     import json
 
-    from harness.jobs.runner import policy_source_hash
+    from harness.policy_factory import policy_source_hash
 
     source = ROOT / "results" / "runs" / "metaworld" / "button-press-topdown"
     runs = tmp_path / "runs" / "metaworld" / "button-press-topdown"

@@ -64,7 +64,9 @@ def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_
     assert rows[("rgb", "depth")]["reliance"] == pytest.approx(final.reliance, abs=1e-6)
     assert written["recorded_reliance"] == final.reliance and written["windows"] == final.windows
     assert all(math.isfinite(row["reliance"]) for row in rows.values())
-    assert run / "reliance_by_input.json" in RunDir(run).record_files()
+    assert main(["export", "--runs", str(root / "runs"), "--into", str(root / "exported")]) == 0
+    exported = root / "exported" / "smoke" / "button-press-topdown" / "dp_depth" / "smoke" / "seed_0"
+    assert (exported / "reliance_by_input.json").read_bytes() == (run / "reliance_by_input.json").read_bytes()
     blind = base / "dp-blind" / "smoke" / "seed_0"
     assert main(["analyze", "reliance", "--run", str(blind), "--device", "cpu"]) == 0
     blind_rows = json.loads((blind / "reliance_by_input.json").read_text())["rows"]
@@ -75,6 +77,8 @@ def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_
     table = (out / "vision_inputs_smoke.md").read_text()
     assert "button-press-topdown: depth" in table and "button-press-topdown: proprio" in table
     assert "| DP [ours, smoke] |" not in table  # not analysed
+    for analysed in (run, blind):  # the module's other tests see the runs as `harness run` left them
+        RunDir(analysed).reliance_by_input.unlink()
 
 
 def test_run_writes_complete_records(smoke_run):

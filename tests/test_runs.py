@@ -72,3 +72,21 @@ def test_reliance_by_input_round_trips_and_a_damaged_file_is_one_clear_error(tmp
     run.reliance_by_input.write_text("{")
     with pytest.raises(HarnessError, match="cannot be read"):
         run.input_reliance()
+
+
+def test_restart_removes_every_file_of_the_old_weights(tmp_path, capsys):
+    """--restart wipes the old run's record, logs, checkpoint and weights, and its re-evaluations and
+    reliance by input too: left there, an export would carry them beside the new record."""
+    from harness.budgets import resolve
+    from harness.jobs.runner import _prepare_run_dir
+    from harness.runs import RunDir
+
+    run = RunDir(tmp_path / "seed_0")
+    old = [run.record_path, run.eval_log, run.train_log, run.vision_log, run.checkpoint, run.weights,
+           run.path / "eval_20_hierarchical_action-false.json", run.reliance_by_input]
+    for path in old:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("{}")
+    assert _prepare_run_dir(run, resolve("smoke", "metaworld", "dp"), restart=True) is None
+    assert [path for path in old if path.exists()] == []
+    assert "re-evaluations removed" in capsys.readouterr().out

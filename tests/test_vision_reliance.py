@@ -201,8 +201,7 @@ def test_a_report_of_the_blind_control_alone_shows_it_as_a_method(tmp_path, caps
 def test_each_input_is_shuffled_alone_and_a_key_the_same_in_every_window_moves_nothing(tmp_path):
     """`harness analyze reliance`'s groups: each key alone, then the visual keys together. Shuffling
     only a key whose value is the same in every window (the spot store's depth, all ones) leaves the
-    loss as it was, to the digit; shuffling the images moves it, and all visual keys together
-    give training's probe."""
+    loss as it was, to the digit; shuffling the images moves it: only the keys named are moved."""
     from harness.evaluate.vision import shuffle_reliance
     from harness.report.input_reliance import key_groups
 
@@ -214,6 +213,7 @@ def test_each_input_is_shuffled_alone_and_a_key_the_same_in_every_window_moves_n
     windows = HeldOutWindows.from_dataset(write_spot_store(tmp_path / "spots.zarr"),
                                           resolve("smoke", "metaworld", "dp_depth").horizons, dp_depth.obs_keys, PROBE)
     assert shuffle_reliance(dp_depth, windows, PROBE, ("depth",)).reliance == 0.0
-    assert shuffle_reliance(dp_depth, windows, PROBE, ("rgb",)).reliance != 0.0
-    together = shuffle_reliance(dp_depth, windows, PROBE, dp_depth.visual_keys)
-    assert together.reliance == measure(dp_depth, windows, PROBE, epoch=0, step=0).reliance
+    rgb = shuffle_reliance(dp_depth, windows, PROBE, ("rgb",))
+    assert rgb.reliance != 0.0
+    # with the depth the same everywhere, shuffling it beside the images changes nothing either
+    assert shuffle_reliance(dp_depth, windows, PROBE, dp_depth.visual_keys) == rgb

@@ -120,14 +120,6 @@ def dataset_ref(run_dir: RunDir, dataset: DemoDataset, verified: bool) -> Datase
                       dataset.n_frames, dataset.attrs.get("expert_success_rate"), verified)
 
 
-def policy_source_hash(policy: str) -> str | None:
-    """The hash of a policy's source files in this checkout; None for a policy from outside it."""
-    from harness.policy_factory import policy_source_files
-
-    files = policy_source_files(policy)
-    return provenance.source_hash(files) if files else None
-
-
 def config_differences(old: dict[str, Any], new: dict[str, Any], prefix: str = "") -> list[str]:
     """`key: old -> new` for every leaf that differs between two config dicts."""
     lines = []
@@ -145,12 +137,13 @@ def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRe
     this one (or wiping the run with `restart`). Returns None for a fresh start."""
     remove_stale_temps(run_dir.path)
     if restart:  # before reading the record: --restart also clears an unreadable one
-        existing = [p for p in (run_dir.checkpoint, run_dir.weights, run_dir.eval_log, run_dir.train_log,
-                                run_dir.record_path) if p.exists()]
+        # Every file describing the old weights goes (its re-evaluations and analyses too: an export
+        # would otherwise carry them beside the new record).
+        existing = [p for p in (run_dir.checkpoint, run_dir.weights, *run_dir.record_files()) if p.exists()]
         for path in existing:
             path.unlink()
         if existing:
-            print(f"restart {run_dir.path}: previous checkpoint and record removed")
+            print(f"restart {run_dir.path}: previous checkpoint, record, logs and re-evaluations removed")
         return None
     previous = run_dir.record()
     if previous is None:
@@ -230,7 +223,7 @@ def _run_locked(suite: Suite, task: str, config: RunConfig, identity: RunIdentit
     import torch
 
     from harness.evaluate.evaluator import Evaluator, PendingEvaluation
-    from harness.policy_factory import build_policy, policy_context_for
+    from harness.policy_factory import build_policy, policy_context_for, policy_source_hash
     from harness.train.loggers import open_logger
     from harness.train.trainer import Trainer, seed_everything
 

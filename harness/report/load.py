@@ -197,7 +197,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
                      "vision": record.vision, "layouts": record.layouts,
-                     "inputs": RunDir(path).input_reliance(),
+                     "inputs": _input_reliance(record, path),
                      **run_cost(record), "path": str(path)})
     frame = pd.DataFrame(rows)
     if frame.empty:
@@ -214,6 +214,25 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
     frame["note"] = [join_notes(provenance, _code_note(status, sha, files_hash)) for provenance, status, sha, files_hash
                      in zip(frame.provenance_note, frame.code_status, commits, frame.code_files_hash, strict=True)]
     return frame
+
+
+def _input_reliance(record, path: Path):
+    """The run's reliance by input where it belongs to these weights (analysed on the record's held-out
+    demos, its all-visual row training's last probe); a damaged or stale file is said and left out,
+    like an unreadable record."""
+    try:
+        inputs = RunDir(path).input_reliance()
+    except HarnessError as exc:
+        print(f"warning: reliance by input left out: {exc}")
+        return None
+    final = record.vision_final
+    if inputs is not None and (record.vision_dataset is None or final is None
+                               or inputs.vision_dataset_hash != record.vision_dataset.content_hash
+                               or inputs.recorded_reliance != final.reliance):
+        print(f"warning: reliance by input left out: {RunDir(path).reliance_by_input} is not of this record's "
+              "weights (its held-out demos or last probe differ; run `harness analyze reliance` again)")
+        return None
+    return inputs
 
 
 def run_cost(record) -> dict[str, float]:

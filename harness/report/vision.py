@@ -28,60 +28,68 @@ def final_reliance(vision: list) -> float:
     return vision[-1].reliance if vision else np.nan
 
 
-def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: our methods; per task, the final vision reliance (mean ± std over seeds) beside the
-    success it goes with; only runs that measured reliance."""
-    df = runs[(runs.suite == suite)].assign(reliance=lambda d: d.vision.map(final_reliance)).dropna(
-        subset=["reliance"])
-    tasks = list(dict.fromkeys(df.task))
+def _mean_cell(values: pd.Series, digits: int) -> tuple[str, float]:
+    """A cell's text (mean ± population std over seeds, n) and its mean."""
+    spread = f" ± {values.std(ddof=0):.{digits}f}" if len(values) > 1 else ""
+    return f"{values.mean():+.{digits}f}{spread} (n={len(values)})", float(values.mean())
+
+
+def _method_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: our methods in the tables' order; `cells_of(task, its runs)` gives a method's
+    {column: (text, mean)} on one task. The cells' texts, and their means for the bold marks."""
     cells, means = {}, {}
     for (policy, budget, note), group in df.groupby(["policy", "budget", "note"], sort=False):
         key = method_key(policy, budget, note)
         cells[key], means[key] = {}, {}
-        for task in tasks:
-            runs_of_task = group[group.task == task]
-            if runs_of_task.empty:
-                continue
-            reliance, success = runs_of_task.reliance, runs_of_task.success
-            spread = f" ± {reliance.std(ddof=0):.3f}" if len(runs_of_task) > 1 else ""
-            cells[key][f"{task}: reliance"] = f"{reliance.mean():+.3f}{spread} (n={len(runs_of_task)})"
-            cells[key][f"{task}: success (%)"] = f"{success.mean():.1f}"
-            means[key][f"{task}: reliance"] = reliance.mean()
-            means[key][f"{task}: success (%)"] = success.mean()
+        for task in dict.fromkeys(group.task):
+            for column, (text, mean) in cells_of(task, group[group.task == task]).items():
+                cells[key][column], means[key][column] = text, mean
     rows = ordered(cells)
-    columns = [f"{task}: {what}" for task in tasks for what in ("reliance", "success (%)")]
     cells_frame = pd.DataFrame.from_dict({k: cells[k] for k in rows}, orient="index").reindex(columns=columns)
     means_frame = pd.DataFrame.from_dict({k: means[k] for k in rows}, orient="index").reindex(columns=columns)
     return cells_frame.fillna("—"), means_frame
 
 
+def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: our methods; per task, the final vision reliance (mean ± std over seeds) beside the
+    success it goes with; only runs that measured reliance."""
+    df = runs[(runs.suite == suite)].assign(reliance=lambda d: d.vision.map(final_reliance)).dropna(
+        subset=["reliance"])
+    columns = [f"{task}: {what}" for task in dict.fromkeys(df.task) for what in ("reliance", "success (%)")]
+
+    def cells_of(task: str, runs_of_task: pd.DataFrame) -> dict:
+        success = runs_of_task.success
+        return {f"{task}: reliance": _mean_cell(runs_of_task.reliance, 3),
+                f"{task}: success (%)": (f"{success.mean():.1f}", float(success.mean()))}
+
+    return _method_table(df, columns, method_key, cells_of)
+
+
+# The order of the inputs' columns; a policy's key is placed by its first prefix here (DP3's
+# point_cloud_ideal or point_cloud_no_ideal by point_cloud).
 INPUT_ORDER = ("rgb", "depth", "point_cloud", "proprio")
+
+
+def _input_rank(key: str) -> tuple[int, str]:
+    return next((i for i, prefix in enumerate(INPUT_ORDER) if key.startswith(prefix)), len(INPUT_ORDER)), key
 
 
 def input_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rows: our methods; per task and input, the final weights' reliance with that input alone
     shuffled (`harness analyze reliance`), mean ± std over seeds; only runs that were analysed."""
     df = runs[(runs.suite == suite) & runs.inputs.notna()]
-    tasks = list(dict.fromkeys(df.task))
-    keys = [key for key in INPUT_ORDER if any(i.reliance_on(key) is not None for i in df.inputs)]
-    cells, means = {}, {}
-    for (policy, budget, note), group in df.groupby(["policy", "budget", "note"], sort=False):
-        key = method_key(policy, budget, note)
-        cells[key], means[key] = {}, {}
-        for task in tasks:
-            for name in keys:
-                analysed = group[group.task == task].inputs
-                values = pd.Series([i.reliance_on(name) for i in analysed], dtype=float).dropna()
-                if values.empty:
-                    continue
-                spread = f" ± {values.std(ddof=0):.2f}" if len(values) > 1 else ""
-                cells[key][f"{task}: {name}"] = f"{values.mean():+.2f}{spread} (n={len(values)})"
-                means[key][f"{task}: {name}"] = values.mean()
-    rows = ordered(cells)
-    columns = [f"{task}: {name}" for task in tasks for name in keys]
-    cells_frame = pd.DataFrame.from_dict({k: cells[k] for k in rows}, orient="index").reindex(columns=columns)
-    means_frame = pd.DataFrame.from_dict({k: means[k] for k in rows}, orient="index").reindex(columns=columns)
-    return cells_frame.fillna("—"), means_frame
+    keys = sorted({row.keys[0] for i in df.inputs for row in i.rows if len(row.keys) == 1}, key=_input_rank)
+    columns = [f"{task}: {key}" for task in dict.fromkeys(df.task) for key in keys]
+
+    def cells_of(task: str, runs_of_task: pd.DataFrame) -> dict:
+        cells = {}
+        for key in keys:
+            values = pd.Series([i.reliance_on(key) for i in runs_of_task.inputs], dtype=float).dropna()
+            if not values.empty:
+                cells[f"{task}: {key}"] = _mean_cell(values, 2)
+        return cells
+
+    return _method_table(df, columns, method_key, cells_of)
 
 
 def draw_reliance(ax, group: pd.DataFrame, style: dict, label: str) -> None:

@@ -129,7 +129,7 @@ class AdroitSuite(Suite):
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
-        self.check_simulator_has(TASKS, "Adroit")
+        self.check_simulator_has(TASKS, "Adroit environment")
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("gymnasium-robotics", "gymnasium", "mujoco")}

@@ -246,6 +246,9 @@ class Suite(abc.ABC):
     env_type: type[SuiteEnv]
 
     def __init__(self, config: SuiteConfig | None = None):
+        if type(self).make_env is Suite.make_env and not hasattr(type(self), "env_type"):
+            raise TypeError(f"{type(self).__name__} names no env_type (the SuiteEnv that make_env builds) "
+                            "and does not override make_env")
         self.config = config or SuiteConfig.packaged(self.config_name)
         self.options = read_simulator_options(self.config, self.options_type)  # checked before any env is made
 
@@ -301,12 +304,12 @@ class Suite(abc.ABC):
         does not say."""
         return None
 
-    def check_simulator_has(self, known: Collection[str], simulator: str) -> None:
-        """Refuse, as the suite is built, a config naming a task the simulator has no environment for."""
+    def check_simulator_has(self, known: Collection[str], what: str) -> None:
+        """Refuse, as the suite is built, a config naming a task the simulator has no environment for
+        (`what`: "Adroit environment")."""
         unknown = sorted(set(self.tasks) - set(known))
         if unknown:
-            raise HarnessError(f"suite {self.name}: no {simulator} environment for {', '.join(unknown)}; "
-                               f"known: {', '.join(known)}")
+            raise HarnessError(f"suite {self.name}: no {what} for {', '.join(unknown)}; known: {', '.join(known)}")
 
     def make_env(self, task: str, *, render: bool = True, image_size: tuple[int, int] | None = None,
                  camera: str | None = None) -> SuiteEnv:

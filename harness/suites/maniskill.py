@@ -225,10 +225,7 @@ class ManiSkillSuite(Suite):
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
         self._specs = task_specs(self.config)
-        unknown = sorted(set(self.tasks) - set(self._specs))
-        if unknown:
-            raise HarnessError(f"suite {self.name}: no ManiSkill environment named for {', '.join(unknown)} "
-                               "(simulator_options.tasks)")
+        self.check_simulator_has(tuple(self._specs), "ManiSkill environment named in simulator_options.tasks")
 
     def episode_cap(self, task: str) -> int:
         return self._specs[self.check_task(task)].max_episode_steps

@@ -157,7 +157,7 @@ class RobosuiteSuite(Suite):
 
     def __init__(self, config: SuiteConfig | None = None):
         super().__init__(config)
-        self.check_simulator_has(TASKS, "robosuite")
+        self.check_simulator_has(TASKS, "robosuite environment")
 
     def versions(self) -> dict[str, str]:
         return {pkg: version(pkg) for pkg in ("robosuite", "mujoco")}

@@ -144,8 +144,8 @@ class Trainer:
         self.total_steps = max(1, config.epochs * self.steps_per_epoch)
         self.phases = plan_phases(policy, config)
         self._evaluation_epochs = set(config.evaluation_epochs())
-        self._start_phase(0)
         self.ema_policy = copy.deepcopy(policy).requires_grad_(False) if config.ema else None
+        self._start_phase(0)
         self.ema = None
         if config.ema:
             from diffusers.training_utils import EMAModel
@@ -168,6 +168,8 @@ class Trainer:
         """A fresh optimiser and LR schedule over the phase's parameters."""
         phase = self.phases[index]
         self.policy.set_phase(phase.name)
+        if self.ema_policy is not None:  # what is evaluated and probed computes the same phase's loss
+            self.ema_policy.set_phase(phase.name)
         steps = max(1, (phase.last_epoch - phase.first_epoch + 1) * self.steps_per_epoch)
         self.optimizer, self.scheduler = make_optimizer(list(self.policy.phase_parameters(phase.name)),
                                                         self.config, steps)
