@@ -19,6 +19,9 @@
 # `harness report --runs results/study_x3 --out DIR --table per_task --ci`.
 set -u
 STUDY_COMMIT=4a1a45d
+# The budget file the study's records were trained under (it postdates STUDY_COMMIT, so it is read from
+# this checkout): another would train under another config hash, which `harness run` refuses to resume.
+BUDGET_SHA256=621ec47c801336d48e5a02971f662ab54aea90b70cc10141050e100b2cc2b8dd
 root=$(cd "$(dirname "$0")/.." && pwd)
 worker=${1:?usage: scripts/study_x3.sh WORKER}
 study=${STUDY_CODE:-$root/../study}
@@ -31,26 +34,68 @@ if [[ $(git -C "$study" rev-parse HEAD 2>/dev/null) != "$STUDY_COMMIT"* ]]; then
   echo "error: $study is not a worktree at the study's commit $STUDY_COMMIT (git worktree add --detach $study $STUDY_COMMIT)" >&2
   exit 2
 fi
+if [[ $(sha256sum "$budget" 2>/dev/null | cut -d' ' -f1) != "$BUDGET_SHA256" ]]; then
+  echo "error: $budget is not the budget the study trained under (sha256 $BUDGET_SHA256)" >&2
+  exit 2
+fi
 [ -x "$python" ] || { echo "error: no $python (bash scripts/setup.sh)" >&2; exit 2; }
 mkdir -p "$logs"
 export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl OMP_NUM_THREADS=1
 
+# A job runs in the background and the worker waits on it, so a signal to the worker reaches it at
+# once (bash defers a trap until a foreground child ends): the job is stopped, the step's lock
+# removed, and the worker ends. Killed with the job still in training, `harness run` resumes it from
+# its checkpoint the next time a worker reaches it.
+child="" lock=""
+stop() {
+  [ -n "$child" ] && kill -TERM -- "-$child" 2>/dev/null && wait "$child"
+  [ -n "$lock" ] && rm -rf "$lock"
+  echo "$(date -u +%FT%H:%M) $worker stopped" >> "$logs/queue.log"
+  exit 143
+}
+trap stop INT TERM
+step() {  # step LOG DIR COMMAND...: COMMAND run from DIR, its output to LOG, its exit status said in queue.log
+  local log=$1 dir=$2
+  shift 2
+  (cd "$dir" && exec setsid "$@") < /dev/null >> "$log" 2>&1 &  # its own process group: stop() ends it all
+  child=$!
+  wait "$child"
+  local rc=$?
+  child=""
+  [ "$rc" -eq 0 ] || echo "$(date -u +%FT%H:%M) $worker: exit $rc: $* (see $log)" >> "$logs/queue.log"
+}
+# once per finished run: the directory is the lock (mkdir is atomic), holding its worker's pid, so the
+# other worker skips a step under way and takes over one a killed worker left
+once() {  # once RUN FILE-IT-WRITES STEP-ARGS...
+  local run=$1 done_file=$2 holder
+  shift 2
+  [ -e "$done_file" ] && return
+  if ! mkdir "$run/.step_lock" 2>/dev/null; then
+    holder=$(cat "$run/.step_lock/pid" 2>/dev/null)
+    { [ -z "$holder" ] || kill -0 "$holder" 2>/dev/null; } && return
+    rm -rf "$run/.step_lock"
+    mkdir "$run/.step_lock" 2>/dev/null || return
+  fi
+  lock=$run/.step_lock
+  echo $$ > "$lock/pid"
+  [ -e "$done_file" ] || step "$@"
+  rm -rf "$lock"
+  lock=""
+}
+
 while read -r task policy seed; do
   log=$logs/${task}_${policy}_s${seed}.log
   echo "$(date -u +%FT%H:%M) $worker -> $task $policy seed $seed" >> "$logs/queue.log"
-  (cd "$study" && "$python" -m harness.cli run --suite metaworld --tasks "$task" --policies "$policy" --seeds 1 \
-     --first-seed "$seed" --budget "$budget" --out "$runs" --data "$data" --quiet >> "$log" 2>&1)
+  step "$log" "$study" "$python" -m harness.cli run --suite metaworld --tasks "$task" --policies "$policy" --seeds 1 \
+    --first-seed "$seed" --budget "$budget" --out "$runs" --data "$data" --quiet
   run=$runs/metaworld/$task/$policy/cpu_pmask_x3/seed_$seed
   grep -q '"status": "complete"' "$run/run.json" 2>/dev/null || continue
-  # mkdir is the lock: the other worker, finding the same finished run, skips the step
-  if [[ $policy == h3dp* ]] && [ ! -e "$run/eval_20_hierarchical_action-false.json" ] && mkdir "$run/.diag_lock" 2>/dev/null; then
-    (cd "$root" && "$python" -m harness.cli eval --run "$run" --episodes 20 --workers 1 \
-       --option "$policy.hierarchical_action=false" >> "$log" 2>&1)
-    rmdir "$run/.diag_lock"
+  if [[ $policy == h3dp* ]]; then
+    once "$run" "$run/eval_20_hierarchical_action-false.json" "$log" "$root" "$python" -m harness.cli eval \
+      --run "$run" --episodes 20 --workers 1 --option "$policy.hierarchical_action=false"
   fi
-  if [[ $policy != dp-blind ]] && [ ! -e "$run/reliance_by_input.json" ] && mkdir "$run/.input_lock" 2>/dev/null; then
-    (cd "$root" && "$python" -m harness.cli analyze reliance --run "$run" >> "$log" 2>&1)
-    rmdir "$run/.input_lock"
+  if [[ $policy != dp-blind ]]; then
+    once "$run" "$run/reliance_by_input.json" "$log" "$root" "$python" -m harness.cli analyze reliance --run "$run"
   fi
 done <<'JOBS'
 peg-insert-side dp-blind 0

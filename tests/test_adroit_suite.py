@@ -304,14 +304,24 @@ def test_expert_success_checks_every_tasks_expert_before_measuring(tmp_path, mon
     assert not (tmp_path / "out").exists()
 
 
-@pytest.mark.parametrize("suite_name", ["adroit", "robosuite"])
-def test_a_config_naming_a_task_the_simulator_lacks_is_refused_as_the_suite_is_built(suite_name):
+@pytest.mark.parametrize("suite_name, package", [("adroit", "gymnasium_robotics"), ("robosuite", "robosuite"),
+                                                  ("maniskill", "mani_skill")])
+def test_a_config_naming_a_task_the_simulator_lacks_is_refused_as_the_suite_is_built(suite_name, package):
     from harness import registry
     from harness.errors import HarnessError
-    from harness.suites.base import SuiteConfig
+    from harness.suites.base import Suite, SuiteConfig
 
-    pytest.importorskip(suite_name if suite_name == "robosuite" else "gymnasium_robotics")
+    pytest.importorskip(package)
     config = SuiteConfig.packaged(suite_name)
     groups = {**config.groups, "extra": ["juggle"]}
-    with pytest.raises(HarnessError, match=f"suite {suite_name}: no .* environment for juggle; known: "):
+    with pytest.raises(HarnessError, match=f"suite {suite_name}: no .* environment.* for juggle; known: "):
         registry.get("suites", suite_name)(dataclasses.replace(config, groups=groups))
+
+    class Unbuildable(Suite):  # neither names the env make_env builds nor builds one itself
+        config_name = suite_name
+
+        def versions(self):
+            return {}
+
+    with pytest.raises(TypeError, match="Unbuildable names no env_type"):
+        Unbuildable(config)

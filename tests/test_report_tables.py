@@ -190,3 +190,29 @@ def test_success_panels_share_one_axis_fitted_to_the_highest_curve():
     from harness.report.figures import success_axis_top
 
     assert [success_axis_top(h) for h in (0.0, 4.0, 9.0, 12.5, 25.0, 95.0, 100.0)] == [10, 10, 10, 20, 30, 100, 100]
+
+
+def test_a_reliance_by_input_not_of_the_records_weights_is_left_out_with_a_warning(tmp_path, capsys):
+    """The report tables reliance by input only where the file belongs to the record beside it (its
+    held-out demos' hash, training's last probe); a stale or damaged one is said and left out, as an
+    unreadable record is, and the report goes on."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from harness.report.load import load_runs
+
+    study = Path(__file__).resolve().parent.parent / "results" / "study_x3"
+    relative = Path("metaworld/peg-insert-side/dp/cpu_pmask_x3/seed_0")
+    run = tmp_path / relative
+    shutil.copytree(study / relative, run)
+    assert load_runs(tmp_path).inputs.iloc[0].reliance_on("rgb") > 1.0  # the committed one is this record's
+    stale = json.loads((run / "reliance_by_input.json").read_text())
+    (run / "reliance_by_input.json").write_text(json.dumps({**stale, "recorded_reliance": 0.5}))
+    capsys.readouterr()
+    assert load_runs(tmp_path).inputs.iloc[0] is None
+    assert "is not of this record's weights" in capsys.readouterr().out
+    (run / "reliance_by_input.json").write_text("{")
+    assert load_runs(tmp_path).inputs.iloc[0] is None
+    out = capsys.readouterr().out
+    assert "reliance by input left out" in out and "cannot be read" in out

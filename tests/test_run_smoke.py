@@ -47,38 +47,52 @@ def test_runs_record_vision_reliance_and_layouts(smoke_run):
 
 def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_run, capsys):
     """`harness analyze reliance` shuffles each input alone on the run's own held-out windows: its
-    all-visual row is training's last probe to the digit, the blind control's one row is its
-    proprioception, `harness export` carries the file and the report tables it. (At this budget the
-    policies read nothing yet, proprioception included: no row is asserted above 0.)"""
+    all-visual row is training's last probe to the digit (and where it is not, nothing is written),
+    the blind control's one row is its proprioception, `harness export` carries the file and the
+    report tables it. (At this budget the policies read nothing yet, proprioception included: no row
+    is asserted above 0.)"""
     from harness.runs import RunDir, read_record
 
     _, root = smoke_run
     base = root / "runs" / "smoke" / "button-press-topdown"
-    run = base / "dp_depth" / "smoke" / "seed_0"
-    assert main(["analyze", "reliance", "--run", str(run), "--device", "cpu"]) == 0
-    assert "training's last probe" in capsys.readouterr().out
-    written = json.loads((run / "reliance_by_input.json").read_text())
-    rows = {tuple(row["keys"]): row for row in written["rows"]}
-    assert list(rows) == [("rgb",), ("depth",), ("proprio",), ("rgb", "depth")]
-    final = read_record(run / "run.json").vision_final
-    assert rows[("rgb", "depth")]["reliance"] == pytest.approx(final.reliance, abs=1e-6)
-    assert written["recorded_reliance"] == final.reliance and written["windows"] == final.windows
-    assert all(math.isfinite(row["reliance"]) for row in rows.values())
-    assert main(["export", "--runs", str(root / "runs"), "--into", str(root / "exported")]) == 0
-    exported = root / "exported" / "smoke" / "button-press-topdown" / "dp_depth" / "smoke" / "seed_0"
-    assert (exported / "reliance_by_input.json").read_bytes() == (run / "reliance_by_input.json").read_bytes()
-    blind = base / "dp-blind" / "smoke" / "seed_0"
-    assert main(["analyze", "reliance", "--run", str(blind), "--device", "cpu"]) == 0
-    blind_rows = json.loads((blind / "reliance_by_input.json").read_text())["rows"]
-    assert [row["keys"] for row in blind_rows] == [["proprio"]] and math.isfinite(blind_rows[0]["reliance"])
-    # the report's table of it: one column per task and input, the analysed runs only
-    out = root / "inputs_report"
-    assert main(["report", "--runs", str(root / "runs"), "--out", str(out), "--table", "per_task"]) == 0
-    table = (out / "vision_inputs_smoke.md").read_text()
-    assert "button-press-topdown: depth" in table and "button-press-topdown: proprio" in table
-    assert "| DP [ours, smoke] |" not in table  # not analysed
-    for analysed in (run, blind):  # the module's other tests see the runs as `harness run` left them
-        RunDir(analysed).reliance_by_input.unlink()
+    run, blind = base / "dp_depth" / "smoke" / "seed_0", base / "dp-blind" / "smoke" / "seed_0"
+    record_bytes = (run / "run.json").read_bytes()
+    try:
+        # a record whose last probe the weights do not give back: refused, nothing written
+        tampered = json.loads(record_bytes)
+        tampered["vision"][-1]["reliance"] += 1.0
+        (run / "run.json").write_text(json.dumps(tampered))
+        assert main(["analyze", "reliance", "--run", str(run)]) == 2
+        assert "not the same measure, so nothing is written" in capsys.readouterr().err
+        assert not (run / "reliance_by_input.json").exists()
+        (run / "run.json").write_bytes(record_bytes)
+
+        assert main(["analyze", "reliance", "--run", str(run)]) == 0  # on the device it trained on
+        assert "as training's last probe" in capsys.readouterr().out
+        written = json.loads((run / "reliance_by_input.json").read_text())
+        rows = {tuple(row["keys"]): row for row in written["rows"]}
+        assert list(rows) == [("rgb",), ("depth",), ("proprio",), ("rgb", "depth")]
+        final = read_record(run / "run.json").vision_final
+        assert rows[("rgb", "depth")]["reliance"] == pytest.approx(final.reliance, abs=1e-6)
+        assert written["recorded_reliance"] == final.reliance and written["windows"] == final.windows
+        assert written["device"] == "cpu" and all(math.isfinite(row["reliance"]) for row in rows.values())
+        assert main(["export", "--runs", str(root / "runs"), "--into", str(root / "exported")]) == 0
+        exported = root / "exported" / "smoke" / "button-press-topdown" / "dp_depth" / "smoke" / "seed_0"
+        assert (exported / "reliance_by_input.json").read_bytes() == (run / "reliance_by_input.json").read_bytes()
+        assert main(["analyze", "reliance", "--run", str(blind), "--device", "cpu"]) == 0
+        blind_rows = json.loads((blind / "reliance_by_input.json").read_text())["rows"]
+        assert [row["keys"] for row in blind_rows] == [["proprio"]] and math.isfinite(blind_rows[0]["reliance"])
+        # the report's table of it: one column per task and input, the analysed runs only
+        out = root / "inputs_report"
+        assert main(["report", "--runs", str(root / "runs"), "--out", str(out), "--table", "per_task"]) == 0
+        table = (out / "vision_inputs_smoke.md").read_text()
+        assert "button-press-topdown: depth" in table and "button-press-topdown: proprio" in table
+        assert "| DP [ours, smoke] |" not in table  # not analysed
+    finally:  # the module's other tests see the runs as `harness run` left them
+        (run / "run.json").write_bytes(record_bytes)
+        for analysed in (run, blind):
+            RunDir(analysed).reliance_by_input.unlink(missing_ok=True)
+        shutil.rmtree(root / "exported", ignore_errors=True)
 
 
 def test_run_writes_complete_records(smoke_run):

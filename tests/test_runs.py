@@ -83,10 +83,12 @@ def test_restart_removes_every_file_of_the_old_weights(tmp_path, capsys):
 
     run = RunDir(tmp_path / "seed_0")
     old = [run.record_path, run.eval_log, run.train_log, run.vision_log, run.checkpoint, run.weights,
-           run.path / "eval_20_hierarchical_action-false.json", run.reliance_by_input]
-    for path in old:
+           run.eval_weights, run.path / "eval_20_hierarchical_action-false.json", run.reliance_by_input,
+           run.videos / "episode_0.mp4", run.analysis / "spectrum.csv"]
+    for path in [*old, run.lock]:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text("{}")
     assert _prepare_run_dir(run, resolve("smoke", "metaworld", "dp"), restart=True) is None
-    assert [path for path in old if path.exists()] == []
-    assert "re-evaluations removed" in capsys.readouterr().out
+    assert [path for path in old if path.exists()] == [] and not run.videos.exists() and not run.analysis.exists()
+    assert run.lock.exists()  # held by the process restarting it
+    assert "re-evaluations, analyses and videos removed" in capsys.readouterr().out

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -137,13 +138,18 @@ def _prepare_run_dir(run_dir: RunDir, config: RunConfig, restart: bool) -> RunRe
     this one (or wiping the run with `restart`). Returns None for a fresh start."""
     remove_stale_temps(run_dir.path)
     if restart:  # before reading the record: --restart also clears an unreadable one
-        # Every file describing the old weights goes (its re-evaluations and analyses too: an export
-        # would otherwise carry them beside the new record).
-        existing = [p for p in (run_dir.checkpoint, run_dir.weights, *run_dir.record_files()) if p.exists()]
+        # Everything of the old weights goes: their re-evaluations and analyses too (an export would
+        # otherwise carry them beside the new record), their videos and the evaluation workers' copy.
+        existing = [p for p in (run_dir.checkpoint, run_dir.weights, run_dir.eval_weights, *run_dir.record_files(),
+                                run_dir.videos, run_dir.analysis) if p.exists()]
         for path in existing:
-            path.unlink()
+            if path.is_dir():
+                shutil.rmtree(path)
+            else:
+                path.unlink()
         if existing:
-            print(f"restart {run_dir.path}: previous checkpoint, record, logs and re-evaluations removed")
+            print(f"restart {run_dir.path}: previous checkpoint, weights, record, logs, re-evaluations, analyses "
+                  "and videos removed")
         return None
     previous = run_dir.record()
     if previous is None:

@@ -43,15 +43,28 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
     from harness.runs import RunDir, dataset_location, load_finished
 
     record = RunDir(run).record() if (Path(run) / "run.json").exists() else None
-    if record is not None and (record.config.vision_probe is None or record.vision_dataset is None
-                               or not record.vision):
+    if record is not None and record.status == "complete" and (
+            record.config.vision_probe is None or record.vision_dataset is None or not record.vision):
         raise HarnessError(f"{run}: its training measured no vision reliance, so it names no held-out demos to "
                            "probe on and no probe to check against")
-    torch_device = resolve_device(device or (record.device if record is not None else "cpu"))
-    finished = load_finished(run, torch_device)  # also refuses a missing or unfinished run
+    trained_on = record.device if record is not None else "cpu"
+    try:
+        torch_device = resolve_device(device or trained_on)
+    except HarnessError as exc:
+        if device:
+            raise
+        raise HarnessError(f"{run} trained on {trained_on}, where its probe's noise and timesteps were drawn: analyse "
+                           "it on a machine with that device (another draws other noise, and the check against "
+                           f"training's probe would refuse the result) [{exc}]") from exc
+    finished = load_finished(run, torch_device)  # refuses a missing or unfinished run first
     record, policy, config = finished.record, finished.policy, finished.config
     probe, final = config.vision_probe, record.vision_final
-    held_out = DemoDataset(dataset_location(finished.run_dir, record.vision_dataset))
+    try:
+        location = dataset_location(finished.run_dir, record.vision_dataset)
+    except HarnessError as exc:
+        raise HarnessError(f"{exc} (the held-out demos of its vision probe: `harness run` collects them, from demo "
+                           f"seed {probe.demo_seed}, into its --data folder)") from exc
+    held_out = DemoDataset(location)
     if held_out.content_hash != record.vision_dataset.content_hash:
         raise HarnessError(f"{held_out.path} is not the store this run was probed on (hash "
                            f"{held_out.content_hash[:12]}, the record's {record.vision_dataset.content_hash[:12]})")
