@@ -89,7 +89,8 @@ while read -r task policy seed; do
   step "$log" "$study" "$python" -m harness.cli run --suite metaworld --tasks "$task" --policies "$policy" --seeds 1 \
     --first-seed "$seed" --budget "$budget" --out "$runs" --data "$data" --quiet
   run=$runs/metaworld/$task/$policy/cpu_pmask_x3/seed_$seed
-  grep -q '"status": "complete"' "$run/run.json" 2>/dev/null || continue
+  # the steps after training need its weights (a record copied from an earlier machine has none)
+  grep -q '"status": "complete"' "$run/run.json" 2>/dev/null && [ -e "$run/checkpoints/policy.pt" ] || continue
   if [[ $policy == h3dp* ]]; then
     once "$run" "$run/eval_20_hierarchical_action-false.json" "$log" "$root" "$python" -m harness.cli eval \
       --run "$run" --episodes 20 --workers 1 --option "$policy.hierarchical_action=false"
