@@ -15,6 +15,8 @@
 #                    make it with `git worktree add --detach ../study 4a1a45d`)
 #        RUNS        the results store (default: runs/pmask_x3)    DATA  demo stores (default: data)
 #        LOGS        one log a job (default: runs/logs)
+# bash reads a script as it runs it: change this file (or check out another version) only while no
+# worker runs.
 # Afterwards: `harness export --runs runs/pmask_x3 --into results/study_x3` and
 # `harness report --runs results/study_x3 --out DIR --table per_task --ci`.
 set -u
