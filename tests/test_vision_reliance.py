@@ -212,8 +212,8 @@ def test_each_input_is_shuffled_alone_and_a_key_the_same_in_every_window_moves_n
     dp_depth, _ = policy_and_windows(tmp_path, "dp_depth")
     windows = HeldOutWindows.from_dataset(write_spot_store(tmp_path / "spots.zarr"),
                                           resolve("smoke", "metaworld", "dp_depth").horizons, dp_depth.obs_keys, PROBE)
-    assert shuffle_reliance(dp_depth, windows, PROBE, ("depth",)).reliance == 0.0
-    rgb = shuffle_reliance(dp_depth, windows, PROBE, ("rgb",))
+    depth, rgb, both = shuffle_reliance(dp_depth, windows, PROBE, [("depth",), ("rgb",), dp_depth.visual_keys])
+    assert depth.reliance == 0.0
     assert rgb.reliance != 0.0
     # with the depth the same everywhere, shuffling it beside the images changes nothing either
-    assert shuffle_reliance(dp_depth, windows, PROBE, dp_depth.visual_keys) == rgb
+    assert both == rgb

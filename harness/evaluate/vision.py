@@ -155,31 +155,36 @@ class Shuffled:
     reliance_by_stage: tuple[float, ...]  # per denoising stage, where the policy has stages
 
 
-def shuffle_reliance(policy, windows: HeldOutWindows, config: VisionProbeConfig, keys: tuple[str, ...],
-                     device="cpu") -> Shuffled:
-    """How much the policy's own loss on `windows` rises when `keys` are deranged across windows (every
-    other key kept; the same derangements, noise and timesteps whichever keys), in eval mode, without
-    gradients, inside a forked RNG (the policy's mode and training's random stream are given back)."""
+def shuffle_reliance(policy, windows: HeldOutWindows, config: VisionProbeConfig, key_groups: list[tuple[str, ...]],
+                     device="cpu") -> list[Shuffled]:
+    """For each group of keys, how much the policy's own loss on `windows` rises when those keys are
+    deranged across windows (every other key kept): the true loss once, then the same derangements,
+    noise and timesteps for every group; in eval mode, without gradients, inside a forked RNG (the
+    policy's mode and training's random stream are given back)."""
     import torch
 
     rng = np.random.default_rng(WINDOW_SEED + 1)
     batch_size = config.batch_size
     orders = [torch.from_numpy(derangement(len(windows), rng)) for _ in range(config.shuffles)]
-    deranged = [{key: value[order] if key in keys else value for key, value in windows.batch.items()}
-                for order in orders]
+    results = []
     with _in_eval_mode(policy), torch.no_grad(), _forked_rng(device):
         true_errors, steps = denoising_errors(policy.compute_loss, windows.batch, batch_size, device)
-        shuffled = [denoising_errors(policy.compute_loss, batch, batch_size, device)[0] for batch in deranged]
-        by_stage: tuple[float, ...] = ()
         stage = policy.denoising_stage(steps) if steps is not None else None
         if stage is not None:
             staged_true, _ = denoising_errors(policy.staged_loss, windows.batch, batch_size, device)
-            staged = [denoising_errors(policy.staged_loss, batch, batch_size, device)[0] for batch in deranged]
-            by_stage = tuple(_relative_increase(staged_true[stage == k], [s[stage == k] for s in staged])[0]
-                             for k in range(int(stage.max()) + 1))
-    reliance, reliance_std = _relative_increase(true_errors, shuffled)
-    return Shuffled(reliance, reliance_std, float(true_errors.mean()),
-                    float(np.mean([float(s.mean()) for s in shuffled])), by_stage)
+        for keys in key_groups:
+            deranged = [{key: value[order] if key in keys else value for key, value in windows.batch.items()}
+                        for order in orders]
+            shuffled = [denoising_errors(policy.compute_loss, batch, batch_size, device)[0] for batch in deranged]
+            by_stage: tuple[float, ...] = ()
+            if stage is not None:
+                staged = [denoising_errors(policy.staged_loss, batch, batch_size, device)[0] for batch in deranged]
+                by_stage = tuple(_relative_increase(staged_true[stage == k], [s[stage == k] for s in staged])[0]
+                                 for k in range(int(stage.max()) + 1))
+            reliance, reliance_std = _relative_increase(true_errors, shuffled)
+            results.append(Shuffled(reliance, reliance_std, float(true_errors.mean()),
+                                    float(np.mean([float(s.mean()) for s in shuffled])), by_stage))
+    return results
 
 
 def measure(policy, windows: HeldOutWindows, config: VisionProbeConfig, epoch: int, step: int,
@@ -188,7 +193,7 @@ def measure(policy, windows: HeldOutWindows, config: VisionProbeConfig, epoch: i
     import torch
 
     started, cpu_started = time.perf_counter(), time.process_time()
-    shuffled = shuffle_reliance(policy, windows, config, policy.visual_keys, device)
+    shuffled, = shuffle_reliance(policy, windows, config, [policy.visual_keys], device)
     with _in_eval_mode(policy), torch.no_grad(), _forked_rng(device):
         feature_std, relative_std = _feature_spread(policy, windows.batch, config.batch_size, device)
     return VisionReliance(epoch=epoch, step=step, reliance=shuffled.reliance, reliance_std=shuffled.reliance_std,

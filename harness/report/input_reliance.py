@@ -12,7 +12,6 @@ was p-masked against still carries. Written to the run's `reliance_by_input.json
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from harness.atomic import write_json_atomic
@@ -69,11 +68,10 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
         raise HarnessError(f"{held_out.path} is not the store this run was probed on (hash "
                            f"{held_out.content_hash[:12]}, the record's {record.vision_dataset.content_hash[:12]})")
     windows = HeldOutWindows.from_dataset(held_out, config.horizons, policy.obs_keys, probe)
-    rows, loss_true = [], math.nan
-    for keys in key_groups(policy.obs_keys, policy.visual_keys):
-        shuffled = shuffle_reliance(policy, windows, probe, keys, torch_device)
-        loss_true = shuffled.loss_true
-        rows.append(KeysShuffled(keys, shuffled.reliance, shuffled.reliance_std, shuffled.reliance_by_stage))
+    groups = key_groups(policy.obs_keys, policy.visual_keys)
+    shuffled = shuffle_reliance(policy, windows, probe, groups, torch_device)
+    rows = [KeysShuffled(keys, s.reliance, s.reliance_std, s.reliance_by_stage)
+            for keys, s in zip(groups, shuffled, strict=True)]
     visual = next((r for r in rows if r.keys == tuple(policy.visual_keys)), None)
     if visual is not None and not same_probe(visual.reliance, final.reliance):
         causes = [] if str(torch_device) == record.device else [
@@ -83,7 +81,8 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
         raise HarnessError(f"{run}: with every visual input shuffled the final weights read {visual.reliance:+.4f}, "
                            f"training's last probe {final.reliance:+.4f}; not the same measure, so nothing is written"
                            f" ({'; '.join(causes) or 'the weights, windows or trainer differ'})")
-    result = InputReliance(final.epoch, final.step, len(windows), probe.shuffles, held_out.content_hash, loss_true,
+    result = InputReliance(final.epoch, final.step, len(windows), probe.shuffles, held_out.content_hash,
+                           shuffled[0].loss_true,
                            tuple(rows), final.reliance, provenance.code_sha(), str(torch_device))
     out = finished.run_dir.reliance_by_input
     write_json_atomic(out, result.to_json())
