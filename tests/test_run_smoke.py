@@ -95,6 +95,41 @@ def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_
         shutil.rmtree(root / "exported", ignore_errors=True)
 
 
+def test_offline_fit_of_finished_runs(smoke_run, tmp_path, capsys):
+    """scripts/offline_fit.py: executed-action errors on the run's held-out and training windows,
+    the same at the same seed, the mean action's error what it is by hand, no shuffled column for the
+    blind control; an existing --out is refused before any work and left as it was."""
+    import numpy as np
+    import torch
+
+    from harness.evaluate.vision import HeldOutWindows
+    from harness.runs import load_finished
+    from scripts import offline_fit
+
+    _, root = smoke_run
+    base = root / "runs" / "smoke" / "button-press-topdown"
+    run, blind = base / "dp_depth" / "smoke" / "seed_0", base / "dp-blind" / "smoke" / "seed_0"
+    fit = offline_fit.fit_of(run, seed=0)
+    assert fit == offline_fit.fit_of(run, seed=0)
+    assert all(np.isfinite(v) and v > 0 for v in (fit.held_out_policy, fit.held_out_shuffled, fit.training_policy))
+    finished = load_finished(run)
+    horizons = finished.config.horizons
+    training = HeldOutWindows.from_dataset(finished.dataset, horizons, finished.policy.obs_keys,
+                                           finished.config.vision_probe).batch["action"]
+    executed = training[:, horizons.obs_horizon - 1:horizons.obs_horizon - 1 + horizons.action_horizon]
+    by_hand = (executed - executed.reshape(-1, executed.shape[-1]).mean(0)).abs().mean()
+    assert fit.training_mean_action == pytest.approx(float(by_hand), rel=1e-6) and isinstance(by_hand, torch.Tensor)
+    assert offline_fit.fit_of(blind, seed=0).held_out_shuffled is None
+
+    taken = tmp_path / "fit.md"
+    taken.write_text("mine")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("sys.argv", ["offline_fit.py", str(run), "--out", str(taken)])
+        with pytest.raises(SystemExit) as exit_:
+            offline_fit.run_reporting_errors(offline_fit.main)
+    assert exit_.value.code != 0 and capsys.readouterr().err.startswith("error:") and taken.read_text() == "mine"
+
+
 def test_run_writes_complete_records(smoke_run):
     rc, root = smoke_run
     assert rc == 0
