@@ -90,7 +90,8 @@ def fit_of(run_path: Path, seed: int) -> ActionFit:
         deranged = {key: value[order] if key in policy.visual_keys else value for key, value in batch.items()}
         shuffled = error(deranged)
     return ActionFit(
-        run=f"{record.identity.task} {record.identity.policy} seed {record.identity.seed}", windows=len(windows["held_out"]["action"]),
+        run=f"{record.identity.task} {record.identity.policy} seed {record.identity.seed}",
+        windows=len(windows["held_out"]["action"]),
         success_top_k=record.success_top_k,
         held_out_policy=error(windows["held_out"]), held_out_shuffled=shuffled,
         held_out_mean_action=error(windows["held_out"], mean_action),
@@ -122,6 +123,9 @@ def main() -> None:
     text = table(fits)
     print(text)
     if args.out is not None:
+        import torch
+
+        from harness import provenance
         from harness.atomic import write_text_atomic
 
         windows = sorted({f.windows for f in fits})
@@ -129,8 +133,10 @@ def main() -> None:
             "Executed actions' mean absolute error (environment units) against the demonstrator's, final "
             f"weights, {'/'.join(map(str, windows))} windows of each run's held-out demos (unseen layouts) and "
             "as many of its training demos; images shuffled: every visual input from another window "
-            f"(one derangement, same noise).\n\n`python scripts/offline_fit.py {' '.join(map(str, args.runs))} "
-            f"--seed {args.seed} --out {args.out}`\n\n{text}\n"))
+            f"(one derangement, same noise). Measured at {provenance.code_sha()} with torch {torch.__version__} "
+            "on the CPU (each run's own code is in its record).\n\n"
+            f"`python scripts/offline_fit.py {' '.join(map(str, args.runs))} --seed {args.seed} --out {args.out}`"
+            f"\n\n{text}\n"))
         print(f"wrote {args.out}")
 
 
