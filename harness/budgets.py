@@ -26,7 +26,7 @@ from harness.errors import HarnessError
 from harness.schema import check_keys, check_path_name, from_mapping, load_yaml
 from harness.seeding import MAX_SEED
 
-BUDGET_NAMES = ("smoke", "quick", "cpu", "cpu_pmask", "cpu_pmask_x3", "long", "paper")
+BUDGET_NAMES = ("smoke", "quick", "cpu", "cpu_pmask", "cpu_pmask_x3", "long", "paper", "paper_pmask")
 
 
 @dataclass(frozen=True)
