@@ -13,7 +13,7 @@ A closed-loop 0% beside a training error far below the mean action's and a held-
 says the policy has fit its demos' layouts without generalising to new ones; a policy that ignores
 its images errs the same with them shuffled.
 
-    python scripts/offline_fit.py RUNDIR [RUNDIR ...] [--out FILE.md] [--seed 0]
+    python scripts/offline_fit.py RUNDIR [RUNDIR ...] [--out FILE.md] [--seed 0] [--device cpu]
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def executed(actions, horizons):
     return actions[:, first:first + horizons.action_horizon]
 
 
-def predicted(policy, batch: dict, batch_size: int, seed: int):
+def predicted(policy, batch: dict, batch_size: int, seed: int, device):
     """The policy's action chunks for every window, chunk i with torch seed `seed` + i (the same
     noise for the true and the shuffled observations)."""
     import torch
@@ -57,16 +57,17 @@ def predicted(policy, batch: dict, batch_size: int, seed: int):
     with torch.no_grad():
         for index, first in enumerate(range(0, len(batch["action"]), batch_size)):
             torch.manual_seed(seed + index)
-            out.append(policy.predict_action({key: value[first:first + batch_size] for key, value in obs.items()}))
+            chunk = {key: value[first:first + batch_size].to(device) for key, value in obs.items()}
+            out.append(policy.predict_action(chunk).cpu())
     return torch.cat(out)
 
 
-def fit_of(run_path: Path, seed: int) -> ActionFit:
+def fit_of(run_path: Path, seed: int, device: str = "cpu") -> ActionFit:
     from harness.data.demo_store import DemoDataset
     from harness.evaluate.vision import HeldOutWindows, derangement
     from harness.runs import dataset_location, load_finished
 
-    run = load_finished(run_path)  # refuses a missing or unfinished run
+    run = load_finished(run_path, device)  # refuses a missing or unfinished run
     record, config, policy = run.record, run.config, run.policy
     probe = config.vision_probe
     if probe is None or record.vision_dataset is None:
@@ -80,8 +81,9 @@ def fit_of(run_path: Path, seed: int) -> ActionFit:
 
     def error(batch, actions=None) -> float:
         target = executed(batch["action"], horizons)
-        guess = executed(predicted(policy, batch, probe.batch_size, seed), horizons) if actions is None else actions
-        return float((guess - target).abs().mean())
+        if actions is None:
+            actions = executed(predicted(policy, batch, probe.batch_size, seed, device), horizons)
+        return float((actions - target).abs().mean())
 
     shuffled = None
     if policy.visual_keys:
@@ -116,10 +118,14 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", type=Path, help="finished run directories (run.json, checkpoints/policy.pt)")
     parser.add_argument("--out", type=Path, help="write the table, with the command, to this Markdown file")
     parser.add_argument("--seed", type=int, default=0, help="the reverse process's noise and the derangement")
+    parser.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N (the noise drawn differs by device)")
     args = parser.parse_args()
     if args.out is not None and args.out.exists():
         raise HarnessError(f"{args.out} exists; nothing written (choose another --out or remove it)")
-    fits = [fit_of(run, args.seed) for run in args.runs]
+    from harness.devices import resolve_device
+
+    device = str(resolve_device(args.device))  # an unavailable device: one error before any run loads
+    fits = [fit_of(run, args.seed, device) for run in args.runs]
     text = table(fits)
     print(text)
     if args.out is not None:
@@ -134,8 +140,9 @@ def main() -> None:
             f"weights, {'/'.join(map(str, windows))} windows of each run's held-out demos (unseen layouts) and "
             "as many of its training demos; images shuffled: every visual input from another window "
             f"(one derangement, same noise). Measured at {provenance.code_sha()} with torch {torch.__version__} "
-            "on the CPU (each run's own code is in its record).\n\n"
-            f"`python scripts/offline_fit.py {' '.join(map(str, args.runs))} --seed {args.seed} --out {args.out}`"
+            f"on {device} (each run's own code is in its record).\n\n"
+            f"`python scripts/offline_fit.py {' '.join(map(str, args.runs))} --seed {args.seed} --device {args.device} "
+            f"--out {args.out}`"
             f"\n\n{text}\n"))
         print(f"wrote {args.out}")
 
