@@ -3,15 +3,18 @@
 of its training demos, chosen the same way.
 
 Per run, the mean absolute error of the executed actions (the T_a actions from the last observed
-step, what the environment would receive) against the demonstrator's, for
+step, those the evaluator executes, before the simulator clips them to its action space) against the
+demonstrator's, for
 - the policy (its full reverse process, inference settings of the run),
 - the policy with every visual input taken from another window (one derangement; same noise), so
   an offline sign of whether what it reads from its images moves its actions the right way,
 - always predicting the training windows' mean action.
 
 A closed-loop 0% beside a training error far below the mean action's and a held-out error near it
-says the policy has fit its demos' layouts without generalising to new ones; a policy that ignores
-its images errs the same with them shuffled.
+says the policy has fit its demos' layouts without generalising to new ones; one near the mean
+action's on both, that it has not fit its demos; a policy that ignores its images errs the same with
+them shuffled. A run trained without the vision probe (records before it) has no held-out demos: its
+training columns alone are measured, on as many windows as the probe's default.
 
     python scripts/offline_fit.py RUNDIR [RUNDIR ...] [--out FILE.md] [--seed 0] [--device cpu]
 """
@@ -29,20 +32,22 @@ from harness.errors import HarnessError, run_reporting_errors
 
 @dataclass(frozen=True)
 class ActionFit:
-    """One run's executed-action errors (mean absolute, environment units)."""
+    """One run's executed-action errors (mean absolute, environment units); held-out columns None
+    where the run has no held-out demos."""
 
     run: str
     windows: int
-    success_top_k: float
-    held_out_policy: float
-    held_out_shuffled: float | None  # None: the policy has no visual input
-    held_out_mean_action: float
+    top_k: int
+    success_top_k: float | None
     training_policy: float
     training_mean_action: float
+    held_out_policy: float | None
+    held_out_shuffled: float | None  # None also where the policy has no visual input
+    held_out_mean_action: float | None
 
 
 def executed(actions, horizons):
-    """The T_a actions from the last observed step: those the environment receives."""
+    """The T_a actions from the last observed step: those the evaluator executes."""
     first = horizons.obs_horizon - 1
     return actions[:, first:first + horizons.action_horizon]
 
@@ -62,20 +67,37 @@ def predicted(policy, batch: dict, batch_size: int, seed: int, device):
     return torch.cat(out)
 
 
-def fit_of(run_path: Path, seed: int, device: str = "cpu") -> ActionFit:
+def _checked_store(run, ref, what: str):
+    """The demo store a record names, refused where its content is not the one the run used."""
     from harness.data.demo_store import DemoDataset
+    from harness.runs import dataset_location
+
+    store = DemoDataset(dataset_location(run.run_dir, ref))
+    if store.content_hash != ref.content_hash:
+        raise HarnessError(f"{store.path} is not the {what} this run used (hash {store.content_hash[:12]}, the "
+                           f"record's {ref.content_hash[:12]})")
+    return store
+
+
+def fit_of(run_path: Path, seed: int, device: str = "cpu") -> ActionFit:
+    from harness.budgets import VisionProbeConfig
     from harness.evaluate.vision import HeldOutWindows, derangement
-    from harness.runs import dataset_location, load_finished
+    from harness.policy_factory import policy_source_hash
+    from harness.runs import load_finished
 
     run = load_finished(run_path, device)  # refuses a missing or unfinished run
     record, config, policy = run.record, run.config, run.policy
-    probe = config.vision_probe
-    if probe is None or record.vision_dataset is None:
-        raise HarnessError(f"{run_path}: its training probed no held-out demos, so there are no unseen layouts to fit")
-    held_out = DemoDataset(dataset_location(run.run_dir, record.vision_dataset))
+    if record.policy_source_hash and policy_source_hash(config.policy) != record.policy_source_hash:
+        raise HarnessError(f"{run_path}: the policy's code changed since this run trained; measure it from a "
+                           f"checkout at its code {record.code_sha[:12]}")
+    has_held_out = config.vision_probe is not None and record.vision_dataset is not None
+    probe = config.vision_probe if has_held_out else VisionProbeConfig()
     horizons = config.horizons
+    stores = {"training": _checked_store(run, record.dataset, "training demo store")}
+    if has_held_out:
+        stores["held_out"] = _checked_store(run, record.vision_dataset, "held-out demo store of its vision probe")
     windows = {name: HeldOutWindows.from_dataset(store, horizons, policy.obs_keys, probe).batch
-               for name, store in (("held_out", held_out), ("training", run.dataset))}
+               for name, store in stores.items()}
     training_actions = executed(windows["training"]["action"], horizons)
     mean_action = training_actions.reshape(-1, training_actions.shape[-1]).mean(0)
 
@@ -85,19 +107,20 @@ def fit_of(run_path: Path, seed: int, device: str = "cpu") -> ActionFit:
             actions = executed(predicted(policy, batch, probe.batch_size, seed, device), horizons)
         return float((actions - target).abs().mean())
 
-    shuffled = None
-    if policy.visual_keys:
+    held_out = shuffled = held_out_mean = None
+    if has_held_out:
         batch = windows["held_out"]
-        order = derangement(len(batch["action"]), np.random.default_rng(seed))
-        deranged = {key: value[order] if key in policy.visual_keys else value for key, value in batch.items()}
-        shuffled = error(deranged)
+        held_out, held_out_mean = error(batch), error(batch, mean_action)
+        if policy.visual_keys:
+            order = derangement(len(batch["action"]), np.random.default_rng(seed))
+            shuffled = error({key: value[order] if key in policy.visual_keys else value
+                              for key, value in batch.items()})
+    identity = record.identity
     return ActionFit(
-        run=f"{record.identity.task} {record.identity.policy} seed {record.identity.seed}",
-        windows=len(windows["held_out"]["action"]),
-        success_top_k=record.success_top_k,
-        held_out_policy=error(windows["held_out"]), held_out_shuffled=shuffled,
-        held_out_mean_action=error(windows["held_out"], mean_action),
-        training_policy=error(windows["training"]), training_mean_action=error(windows["training"], mean_action))
+        run=f"{identity.task} {identity.policy} seed {identity.seed}", windows=len(windows["training"]["action"]),
+        top_k=record.top_k, success_top_k=record.success_top_k,
+        training_policy=error(windows["training"]), training_mean_action=error(windows["training"], mean_action),
+        held_out_policy=held_out, held_out_shuffled=shuffled, held_out_mean_action=held_out_mean)
 
 
 def table(fits: list[ActionFit]) -> str:
@@ -105,11 +128,16 @@ def table(fits: list[ActionFit]) -> str:
 
     from harness.report.markdown import to_markdown
 
-    rows = [{"run": f.run, "top-5 %": f"{100 * f.success_top_k:.1f}",
+    def number(value: float | None) -> str:
+        return "—" if value is None else f"{value:.3f}"
+
+    rows = [{"run": f.run,
+             "top-k %": "—" if f.success_top_k is None else f"{100 * f.success_top_k:.1f} (k={f.top_k})",
              "training: policy / mean action": f"{f.training_policy:.3f} / {f.training_mean_action:.3f}",
-             "unseen layouts: policy / mean action": f"{f.held_out_policy:.3f} / {f.held_out_mean_action:.3f}",
-             "unseen, images shuffled": "—" if f.held_out_shuffled is None else f"{f.held_out_shuffled:.3f}",
-             "unseen ÷ training (policy)": f"{f.held_out_policy / f.training_policy:.2f}"} for f in fits]
+             "unseen layouts: policy / mean action": f"{number(f.held_out_policy)} / {number(f.held_out_mean_action)}",
+             "unseen, images shuffled": number(f.held_out_shuffled),
+             "unseen ÷ training (policy)": "—" if f.held_out_policy is None
+             else f"{f.held_out_policy / f.training_policy:.2f}"} for f in fits]
     return to_markdown(pd.DataFrame(rows))
 
 

@@ -53,15 +53,18 @@ def test_pmask_budgets_mask_every_image_method_alike_and_not_the_blind_control(m
     """`cpu_pmask` and `paper_pmask` are `cpu` and `paper` with p-masking (Appendix D.3) for DP, DP
     (w/ depth) and H3DP, its variants included; the blind control keeps its proprioception (a budget's
     options for a variant name go on top of the variant's); nothing else differs from the base."""
-    for policy in ("dp", "dp_depth", "h3dp", "h3dp-no-hierarchical", "dp-blind", "dp3"):
+    from harness.budgets import budget_resources
+
+    for policy in ("dp", "dp_depth", "h3dp", "h3dp-no-hierarchical", "dp-blind", "dp3", "dp_dinov2", "carp"):
         masked, plain = resolve(masked_budget, "metaworld", policy), resolve(base, "metaworld", policy)
-        expected = {"dp-blind": False, "dp3": None}.get(policy, True)
+        expected = {"dp-blind": False, "dp3": None, "dp_dinov2": None, "carp": None}.get(policy, True)
         assert masked.policy_options.get("proprio_mask") == expected, policy
         others = {k: v for k, v in masked.policy_options.items() if k != "proprio_mask"}
         assert others == plain.policy_options and masked.train == plain.train and masked.eval == plain.eval
         assert masked.vision_probe == plain.vision_probe and masked.image_size == plain.image_size
         assert masked.budget == masked_budget and masked.hash() != plain.hash()
     assert resolve(masked_budget, "adroit", "h3dp").policy_options["n_layers"] == 4  # the suite's still applies
+    assert budget_resources(masked_budget) == budget_resources(base)  # a paper-length job asks for its GPU
 
 
 def test_cpu_pmask_x3_is_cpu_pmask_three_times_as_long_in_every_suite():
