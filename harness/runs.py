@@ -619,6 +619,23 @@ class FinishedRun:
     policy: Any  # final (EMA) weights, in eval mode
     dataset: Any
 
+    def held_out_demos(self):
+        """The demo store of the run's vision probe (held-out demos), refused where it cannot be found
+        or its content is not the one the run was probed on."""
+        from harness.data.demo_store import DemoDataset
+
+        reference = self.record.vision_dataset
+        try:
+            location = dataset_location(self.run_dir, reference)
+        except HarnessError as exc:
+            raise HarnessError(f"{exc} (the held-out demos of its vision probe: `harness run` collects them, from "
+                               f"demo seed {self.config.vision_probe.demo_seed}, into its --data folder)") from exc
+        store = DemoDataset(location)
+        if store.content_hash != reference.content_hash:
+            raise HarnessError(f"{store.path} is not the held-out demo store of its vision probe this run was probed "
+                               f"on (hash {store.content_hash[:12]}, the record's {reference.content_hash[:12]})")
+        return store
+
 
 def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, Any]] | None = None) -> FinishedRun:
     """`options` ({policy: {key: value}}, as `--option` parses them) change the policy built around

@@ -57,26 +57,15 @@ def predicted(policy, batch: dict, batch_size: int, seed: int, device):
     noise for the true and the shuffled observations)."""
     import torch
 
+    from harness.evaluate.vision import in_chunks
+
     obs = {key: value for key, value in batch.items() if key != "action"}
     out = []
     with torch.no_grad():
-        for index, first in enumerate(range(0, len(batch["action"]), batch_size)):
+        for index, chunk in enumerate(in_chunks(obs, batch_size, device)):
             torch.manual_seed(seed + index)
-            chunk = {key: value[first:first + batch_size].to(device) for key, value in obs.items()}
             out.append(policy.predict_action(chunk).cpu())
     return torch.cat(out)
-
-
-def _checked_store(run, ref, what: str):
-    """The demo store a record names, refused where its content is not the one the run used."""
-    from harness.data.demo_store import DemoDataset
-    from harness.runs import dataset_location
-
-    store = DemoDataset(dataset_location(run.run_dir, ref))
-    if store.content_hash != ref.content_hash:
-        raise HarnessError(f"{store.path} is not the {what} this run used (hash {store.content_hash[:12]}, the "
-                           f"record's {ref.content_hash[:12]})")
-    return store
 
 
 def fit_of(run_path: Path, seed: int, device: str = "cpu") -> ActionFit:
@@ -93,9 +82,12 @@ def fit_of(run_path: Path, seed: int, device: str = "cpu") -> ActionFit:
     has_held_out = config.vision_probe is not None and record.vision_dataset is not None
     probe = config.vision_probe if has_held_out else VisionProbeConfig()
     horizons = config.horizons
-    stores = {"training": _checked_store(run, record.dataset, "training demo store")}
+    if run.dataset.content_hash != record.dataset.content_hash:
+        raise HarnessError(f"{run.dataset.path} is not the training demo store this run used (hash "
+                           f"{run.dataset.content_hash[:12]}, the record's {record.dataset.content_hash[:12]})")
+    stores = {"training": run.dataset}
     if has_held_out:
-        stores["held_out"] = _checked_store(run, record.vision_dataset, "held-out demo store of its vision probe")
+        stores["held_out"] = run.held_out_demos()
     windows = {name: HeldOutWindows.from_dataset(store, horizons, policy.obs_keys, probe).batch
                for name, store in stores.items()}
     training_actions = executed(windows["training"]["action"], horizons)

@@ -84,9 +84,9 @@ def _chunk_errors(loss_fn, chunk: dict) -> tuple:
     return torch.cat([e for _, e in errors]), torch.cat([s for s, _ in errors])
 
 
-def _chunks(batch: dict, batch_size: int, device):
-    """The batch in chunks of `batch_size` windows, on `device`."""
-    for first in range(0, len(batch["action"]), batch_size):
+def in_chunks(batch: dict, batch_size: int, device):
+    """The batch (tensors of one length, actions or not) in chunks of `batch_size` windows, on `device`."""
+    for first in range(0, len(next(iter(batch.values()))), batch_size):
         yield {key: value[first:first + batch_size].to(device) for key, value in batch.items()}
 
 
@@ -95,7 +95,7 @@ def denoising_errors(loss_fn, batch: dict, batch_size: int, device="cpu") -> tup
     import torch
 
     errors, steps = [], []
-    for index, chunk in enumerate(_chunks(batch, batch_size, device)):
+    for index, chunk in enumerate(in_chunks(batch, batch_size, device)):
         torch.manual_seed(NOISE_SEED + index)
         e, s = _chunk_errors(loss_fn, chunk)
         errors.append(e.cpu())
@@ -109,7 +109,7 @@ def _feature_spread(policy, batch: dict, batch_size: int, device) -> tuple[float
     import torch
 
     chunks = []
-    for chunk in _chunks(batch, batch_size, device):
+    for chunk in in_chunks(batch, batch_size, device):
         features = policy.visual_features(chunk)
         if features is None:
             return None, None

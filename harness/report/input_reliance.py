@@ -35,11 +35,10 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
     """See the module docstring; `device` defaults to the one the run trained on (the probe's noise
     and timesteps are drawn there: another device draws others)."""
     from harness import provenance
-    from harness.data.demo_store import DemoDataset
     from harness.devices import resolve_device
     from harness.evaluate.vision import HeldOutWindows, shuffle_reliance
     from harness.policy_factory import policy_source_hash
-    from harness.runs import RunDir, dataset_location, load_finished
+    from harness.runs import RunDir, load_finished
 
     record = RunDir(run).record() if (Path(run) / "run.json").exists() else None
     if record is not None and record.status == "complete" and (
@@ -58,15 +57,7 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
     finished = load_finished(run, torch_device)  # refuses a missing or unfinished run first
     record, policy, config = finished.record, finished.policy, finished.config
     probe, final = config.vision_probe, record.vision_final
-    try:
-        location = dataset_location(finished.run_dir, record.vision_dataset)
-    except HarnessError as exc:
-        raise HarnessError(f"{exc} (the held-out demos of its vision probe: `harness run` collects them, from demo "
-                           f"seed {probe.demo_seed}, into its --data folder)") from exc
-    held_out = DemoDataset(location)
-    if held_out.content_hash != record.vision_dataset.content_hash:
-        raise HarnessError(f"{held_out.path} is not the store this run was probed on (hash "
-                           f"{held_out.content_hash[:12]}, the record's {record.vision_dataset.content_hash[:12]})")
+    held_out = finished.held_out_demos()
     windows = HeldOutWindows.from_dataset(held_out, config.horizons, policy.obs_keys, probe)
     groups = key_groups(policy.obs_keys, policy.visual_keys)
     shuffled = shuffle_reliance(policy, windows, probe, groups, torch_device)
