@@ -352,6 +352,13 @@ def cmd_analyze_reliance(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_analyze_fit(args: argparse.Namespace) -> int:
+    from harness.report.offline_fit import analyze_fit
+
+    analyze_fit(Path(args.run), args.device, args.seed)
+    return 0
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from harness.report.write import write_report
 
@@ -557,9 +564,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", type=_device, help=f"{DEVICE_CHOICES} (default: the one the run trained on, where "
                    "the probe's noise was drawn)")
     p.set_defaults(func=cmd_analyze_reliance)
+    p = analyze.add_parser("fit", help="the final weights' executed-action error against the demonstrator's on the "
+                           "run's training demos and held-out demos (unseen layouts), with and without its images")
+    p.add_argument("--run", required=True, help="a finished run directory")
+    p.add_argument("--device", type=_device, help=f"{DEVICE_CHOICES} (default: the one the run trained on)")
+    p.add_argument("--seed", type=_count(0, 2**31 - 1), default=0,
+                   help="the reverse process's noise and the derangement of the images (default 0)")
+    p.set_defaults(func=cmd_analyze_fit)
 
     p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs, "
-                       "re-evaluations and reliance by input; never weights) into a folder to commit, laid out "
+                       "re-evaluations and analyses; never weights) into a folder to commit, laid out "
                        "as a results store")
     p.add_argument("--runs", default="runs", help="a results store (default: runs)")
     p.add_argument("--into", required=True, help="the folder to copy into, e.g. results/<study>; a file already "

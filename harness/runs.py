@@ -13,6 +13,7 @@
         eval_<N>[_<mode>].json  re-evaluations (`harness eval`)
         videos/*.mp4
         reliance_by_input.json  `harness analyze reliance`: the final weights' reliance on each input
+        offline_fit.json     `harness analyze fit`: the final weights' executed-action error on demos
         analysis/            `harness analyze spectrum` output
         tensorboard/, wandb/ the optional logger's files
 
@@ -244,6 +245,43 @@ class InputReliance:
 
 
 @dataclass(frozen=True)
+class ActionFit:
+    """What `harness analyze fit` writes (offline_fit.json): the final weights' executed actions' mean
+    absolute error (environment units) against the demonstrator's, on windows of the run's training
+    demos and of its held-out demos (unseen layouts), beside always predicting the training windows'
+    mean action. Held-out fields are None where the run has no held-out demos (trained without the
+    vision probe); `held_out_shuffled` also where the policy has no visual input."""
+
+    record_finished: str  # the record's `finished`: which training's weights these are
+    dataset_hash: str
+    vision_dataset_hash: str | None
+    windows: int
+    seed: int  # the reverse process's noise and the derangement
+    training_policy: float
+    training_mean_action: float
+    held_out_policy: float | None
+    held_out_shuffled: float | None  # every visual input from another window, the same noise
+    held_out_mean_action: float | None
+    code_sha: str  # the checkout that measured this (the run's own code is in its record)
+    device: str
+
+    def to_json(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, values: dict, where: str) -> ActionFit:
+        if not isinstance(values, dict):
+            raise HarnessError(f"{where}: not an offline-fit record")
+        return from_mapping(cls, values, where)
+
+    def of_record(self, record: RunRecord) -> bool:
+        """Whether these are the errors of this record's final weights on its own demos."""
+        held_out = record.vision_dataset.content_hash if record.vision_dataset is not None else None
+        return (self.record_finished == record.finished and self.dataset_hash == record.dataset.content_hash
+                and self.vision_dataset_hash == held_out)
+
+
+@dataclass(frozen=True)
 class Layout:
     """Where an episode's task object starts (Suite.task_object_position), by the episode's seed."""
 
@@ -427,6 +465,7 @@ class RunDir:
         self.tensorboard = self.path / "tensorboard"
         self.analysis = self.path / "analysis"
         self.reliance_by_input = self.path / "reliance_by_input.json"
+        self.offline_fit = self.path / "offline_fit.json"
         self.lock = self.path / ".lock"
 
     @classmethod
@@ -445,10 +484,10 @@ class RunDir:
 
     def record_files(self) -> list[Path]:
         """The files that describe the run and are small enough to commit: its logs, its
-        re-evaluations, its reliance by input and run.json, last (a copy cut short in between holds no
-        record). Never weights, checkpoints, videos or a dashboard's files."""
+        re-evaluations, its analyses (reliance by input, offline fit) and run.json, last (a copy cut short
+        in between holds no record). Never weights, checkpoints, videos or a dashboard's files."""
         logs = [path for path in (self.eval_log, self.train_log, self.vision_log) if path.exists()]
-        analyses = [self.reliance_by_input] if self.reliance_by_input.exists() else []
+        analyses = [path for path in (self.reliance_by_input, self.offline_fit) if path.exists()]
         return (logs + sorted(path for path in self.path.glob("eval_*.json") if not path.is_dir()) + analyses
                 + [self.record_path])
 
@@ -460,13 +499,11 @@ class RunDir:
 
     def input_reliance(self) -> InputReliance | None:
         """`harness analyze reliance`'s record of this run; None where it has none."""
-        if not self.reliance_by_input.exists():
-            return None
-        try:
-            values = json.loads(self.reliance_by_input.read_text())
-        except (OSError, ValueError) as exc:
-            raise HarnessError(f"{self.reliance_by_input} cannot be read ({exc.__class__.__name__})") from exc
-        return InputReliance.from_json(values, str(self.reliance_by_input))
+        return _read_analysis(self.reliance_by_input, InputReliance)
+
+    def action_fit(self) -> ActionFit | None:
+        """`harness analyze fit`'s record of this run; None where it has none."""
+        return _read_analysis(self.offline_fit, ActionFit)
 
     def write_record(self, record: RunRecord) -> None:
         record.updated = now()
@@ -635,6 +672,18 @@ class FinishedRun:
             raise HarnessError(f"{store.path} is not the held-out demo store of its vision probe this run was probed "
                                f"on (hash {store.content_hash[:12]}, the record's {reference.content_hash[:12]})")
         return store
+
+
+def _read_analysis(path: Path, cls):
+    """An analysis file beside a record (`cls.from_json`); None where there is none, one clear error
+    where it is damaged."""
+    if not path.exists():
+        return None
+    try:
+        values = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise HarnessError(f"{path} cannot be read ({exc.__class__.__name__})") from exc
+    return cls.from_json(values, str(path))
 
 
 def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, Any]] | None = None) -> FinishedRun:

@@ -6,13 +6,16 @@
 # be killed and started again at any time. After a job completes, a worker also
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
 #     diagnostic of coarse-to-fine inference (eval_20_hierarchical_action-false.json), and
-#   - splits an image run's vision reliance by input (`harness analyze reliance`),
+#   - splits an image run's vision reliance by input (`harness analyze reliance`), and
+#   - measures every run's executed-action error on its training and held-out demos (`harness analyze fit`),
 # each once. Training runs at the study's one code version (STUDY_COMMIT, from its own worktree); the
-# diagnostics at this checkout's, which each file records.
+# diagnostics at DIAG_CODE's, which each file records.
 #
 # usage: scripts/study_x3.sh WORKER      start one per core, a few seconds apart (e.g. A, then B)
 # env:   STUDY_CODE  a worktree at STUDY_COMMIT (default: ../study beside this checkout;
 #                    make it with `git worktree add --detach ../study 4a1a45d`)
+#        DIAG_CODE   the checkout the diagnostics run from (default: this one); name a clean worktree
+#                    while this one is being edited, so that each file records a clean code SHA
 #        RUNS        the results store (default: runs/pmask_x3)    DATA  demo stores (default: data)
 #        LOGS        one log a job (default: runs/logs)
 # bash reads a script as it runs it: change this file (or check out another version) only while no
@@ -27,6 +30,7 @@ BUDGET_SHA256=621ec47c801336d48e5a02971f662ab54aea90b70cc10141050e100b2cc2b8dd
 root=$(cd "$(dirname "$0")/.." && pwd)
 worker=${1:?usage: scripts/study_x3.sh WORKER}
 study=${STUDY_CODE:-$root/../study}
+diag=$(realpath -m "${DIAG_CODE:-$root}")
 runs=$(realpath -m "${RUNS:-$root/runs/pmask_x3}")
 data=$(realpath -m "${DATA:-$root/data}")
 logs=$(realpath -m "${LOGS:-$root/runs/logs}")
@@ -41,6 +45,7 @@ if [[ $(sha256sum "$budget" 2>/dev/null | cut -d' ' -f1) != "$BUDGET_SHA256" ]];
   exit 2
 fi
 [ -x "$python" ] || { echo "error: no $python (bash scripts/setup.sh)" >&2; exit 2; }
+[ -f "$diag/harness/cli.py" ] || { echo "error: DIAG_CODE $diag is not a checkout of this project" >&2; exit 2; }
 mkdir -p "$logs"
 export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl OMP_NUM_THREADS=1
 
@@ -94,12 +99,13 @@ while read -r task policy seed; do
   # the steps after training need its weights (a record copied from an earlier machine has none)
   grep -q '"status": "complete"' "$run/run.json" 2>/dev/null && [ -e "$run/checkpoints/policy.pt" ] || continue
   if [[ $policy == h3dp* ]]; then
-    once "$run" "$run/eval_20_hierarchical_action-false.json" "$log" "$root" "$python" -m harness.cli eval \
+    once "$run" "$run/eval_20_hierarchical_action-false.json" "$log" "$diag" "$python" -m harness.cli eval \
       --run "$run" --episodes 20 --workers 1 --option "$policy.hierarchical_action=false"
   fi
   if [[ $policy != dp-blind ]]; then
-    once "$run" "$run/reliance_by_input.json" "$log" "$root" "$python" -m harness.cli analyze reliance --run "$run"
+    once "$run" "$run/reliance_by_input.json" "$log" "$diag" "$python" -m harness.cli analyze reliance --run "$run"
   fi
+  once "$run" "$run/offline_fit.json" "$log" "$diag" "$python" -m harness.cli analyze fit --run "$run"
 done <<'JOBS'
 peg-insert-side dp-blind 0
 peg-insert-side dp-blind 1

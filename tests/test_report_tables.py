@@ -216,3 +216,41 @@ def test_a_reliance_by_input_not_of_the_records_weights_is_left_out_with_a_warni
     assert load_runs(tmp_path).inputs.iloc[0] is None
     out = capsys.readouterr().out
     assert "reliance by input left out" in out and "cannot be read" in out
+
+
+def test_the_offline_fit_table_holds_only_fits_of_the_records_weights(tmp_path, capsys):
+    """`offline_fit_<suite>` tables a run's `harness analyze fit` only where the file is of the record
+    beside it (its demos, its training's finish); no cell is marked best (lower errs less, but the
+    shuffled column's larger error is the policy reading its images); a stale or damaged file is said
+    and left out, and the report goes on."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    from harness.report.load import load_runs
+    from harness.report.write import write_report
+    from harness.runs import ActionFit, RunDir
+
+    study = Path(__file__).resolve().parent.parent / "results" / "study_x3"
+    relative = Path("metaworld/peg-insert-side/dp/cpu_pmask_x3/seed_0")
+    run = RunDir(tmp_path / relative)
+    shutil.copytree(study / relative, run.path)
+    record = run.record()
+    fit = ActionFit(record.finished, record.dataset.content_hash, record.vision_dataset.content_hash, 256, 0,
+                    0.267, 0.541, 0.245, 0.533, 0.542, "c0ffee", "cpu")
+    run.offline_fit.write_text(json.dumps(fit.to_json()))
+    assert load_runs(tmp_path).fit.iloc[0] == fit
+    write_report(tmp_path, tmp_path / "report", ["per_task"])
+    table = (tmp_path / "report" / "offline_fit_metaworld.md").read_text()
+    assert "peg-insert-side: unseen, images shuffled" in table
+    assert "| 0.267 (n=1) | 0.245 (n=1) | 0.533 (n=1) | 0.542 (n=1) |" in table
+    tex = (tmp_path / "report" / "offline_fit_metaworld.tex").read_text()
+    assert "0.267" in tex and "bfseries" not in tex  # and the vision table beside it does bold
+    assert "bfseries" in (tmp_path / "report" / "vision_metaworld.tex").read_text()
+    run.offline_fit.write_text(json.dumps({**fit.to_json(), "record_finished": "2020-01-01T00:00:00"}))
+    capsys.readouterr()
+    assert load_runs(tmp_path).fit.iloc[0] is None
+    assert "offline fit left out" in capsys.readouterr().out
+    run.offline_fit.write_text("{")
+    assert load_runs(tmp_path).fit.iloc[0] is None
+    assert "cannot be read" in capsys.readouterr().out

@@ -95,76 +95,82 @@ def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_
         shutil.rmtree(root / "exported", ignore_errors=True)
 
 
-def test_offline_fit_of_finished_runs(smoke_run, tmp_path, capsys, monkeypatch):
-    """scripts/offline_fit.py: executed-action errors on the run's held-out and training windows. A
+def test_offline_fit_of_finished_runs(smoke_run, capsys, monkeypatch):
+    """`harness analyze fit`: executed-action errors on the run's held-out and training windows. A
     policy that returned the demonstrator's own chunks would err 0, and it is asked in eval mode;
     shuffling an RGB-D policy's images moves its actions; the same at the same seed; the mean action's
     error is what it is by hand; no shuffled column for the blind control; a store that is not the
-    record's is refused; --out writes the table with its provenance, and an existing --out is refused
-    before any work and left as it was."""
+    record's is refused and nothing is written; the file is a record file that `harness export`
+    carries and the report tables."""
     import numpy as np
 
-    from harness.errors import HarnessError
     from harness.evaluate.vision import HeldOutWindows
-    from harness.runs import load_finished
-    from scripts import offline_fit
+    from harness.report import offline_fit
+    from harness.runs import RunDir, load_finished
 
     _, root = smoke_run
     base = root / "runs" / "smoke" / "button-press-topdown"
     run, blind = base / "dp_depth" / "smoke" / "seed_0", base / "dp-blind" / "smoke" / "seed_0"
-    fit = offline_fit.fit_of(run, seed=0)
-    assert fit == offline_fit.fit_of(run, seed=0)
-    assert all(np.isfinite(v) and v > 0 for v in (fit.held_out_policy, fit.held_out_shuffled, fit.training_policy))
-    assert fit.held_out_shuffled != fit.held_out_policy
-    finished = load_finished(run)
-    horizons = finished.config.horizons
-    training = HeldOutWindows.from_dataset(finished.dataset, horizons, finished.policy.obs_keys,
-                                           finished.config.vision_probe).batch["action"]
-    executed = training[:, horizons.obs_horizon - 1:horizons.obs_horizon - 1 + horizons.action_horizon]
-    by_hand = (executed - executed.reshape(-1, executed.shape[-1]).mean(0)).abs().mean()
-    assert fit.training_mean_action == pytest.approx(float(by_hand), rel=1e-6)
-    assert offline_fit.fit_of(blind, seed=0).held_out_shuffled is None
-
-    # The policy is asked in eval mode (p-masking and crops off); an oracle that answers every window
-    # with the demonstrator's own chunk errs 0 in every column but the mean action's.
-    modes = []
-    original = type(finished.policy).predict_action
-
-    def watched(self, obs):
-        modes.append(self.training)
-        return original(self, obs)
-
-    with monkeypatch.context() as patch:
-        patch.setattr(type(finished.policy), "predict_action", watched)
-        offline_fit.fit_of(run, seed=0)
-        patch.setattr(offline_fit, "predicted", lambda policy, batch, *args: batch["action"])
-        perfect = offline_fit.fit_of(run, seed=0)
-    assert modes and not any(modes)
-    assert perfect.training_policy == perfect.held_out_policy == perfect.held_out_shuffled == 0.0
-    assert perfect.training_mean_action == fit.training_mean_action > 0
-
-    # a record whose held-out store is not the one on disk: refused
     record_bytes = (run / "run.json").read_bytes()
     try:
+        # a record whose held-out store is not the one on disk: refused, nothing written
         tampered = json.loads(record_bytes)
         tampered["vision_dataset"]["content_hash"] = "0" * 64
         (run / "run.json").write_text(json.dumps(tampered))
-        with pytest.raises(HarnessError, match="is not the held-out demo store of its vision probe"):
-            offline_fit.fit_of(run, seed=0)
-    finally:
+        assert main(["analyze", "fit", "--run", str(run)]) == 2
+        assert "is not the held-out demo store of its vision probe" in capsys.readouterr().err
+        assert not (run / "offline_fit.json").exists()
         (run / "run.json").write_bytes(record_bytes)
 
-    capsys.readouterr()
-    out = tmp_path / "fit.md"
-    monkeypatch.setattr("sys.argv", ["offline_fit.py", str(run), str(blind), "--out", str(out)])
-    offline_fit.main()
-    text = out.read_text()
-    assert "torch" in text and "on cpu" in text and f"--out {out}" in text
-    assert "| button-press-topdown dp_depth seed 0 |" in text and "| button-press-topdown dp-blind seed 0 |" in text
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as exit_:
-        offline_fit.run_reporting_errors(offline_fit.main)
-    assert exit_.value.code != 0 and capsys.readouterr().err.startswith("error:") and out.read_text() == text
+        assert main(["analyze", "fit", "--run", str(run)]) == 0  # on the device it trained on
+        fit = RunDir(run).action_fit()
+        assert fit.of_record(RunDir(run).record()) and fit.device == "cpu" and fit.seed == 0
+        assert fit == offline_fit.analyze_fit(run, seed=0)
+        assert all(np.isfinite(v) and v > 0 for v in (fit.held_out_policy, fit.held_out_shuffled, fit.training_policy))
+        assert fit.held_out_shuffled != fit.held_out_policy
+        finished = load_finished(run)
+        horizons = finished.config.horizons
+        training = HeldOutWindows.from_dataset(finished.dataset, horizons, finished.policy.obs_keys,
+                                               finished.config.vision_probe).batch["action"]
+        executed = training[:, horizons.obs_horizon - 1:horizons.obs_horizon - 1 + horizons.action_horizon]
+        by_hand = (executed - executed.reshape(-1, executed.shape[-1]).mean(0)).abs().mean()
+        assert fit.training_mean_action == pytest.approx(float(by_hand), rel=1e-6)
+        assert main(["analyze", "fit", "--run", str(blind), "--seed", "3"]) == 0
+        assert RunDir(blind).action_fit().held_out_shuffled is None
+
+        # The policy is asked in eval mode (p-masking and crops off); an oracle that answers every window
+        # with the demonstrator's own chunk errs 0 in every column but the mean action's.
+        modes = []
+        original = type(finished.policy).predict_action
+
+        def watched(self, obs):
+            modes.append(self.training)
+            return original(self, obs)
+
+        with monkeypatch.context() as patch:
+            patch.setattr(type(finished.policy), "predict_action", watched)
+            offline_fit.analyze_fit(run, seed=0)
+            patch.setattr(offline_fit, "predicted", lambda policy, batch, *args: batch["action"])
+            perfect = offline_fit.analyze_fit(run, seed=0)
+        assert modes and not any(modes)
+        assert perfect.training_policy == perfect.held_out_policy == perfect.held_out_shuffled == 0.0
+        assert perfect.training_mean_action == fit.training_mean_action > 0
+
+        assert main(["analyze", "fit", "--run", str(run)]) == 0
+        assert main(["export", "--runs", str(root / "runs"), "--into", str(root / "exported")]) == 0
+        exported = root / "exported" / "smoke" / "button-press-topdown" / "dp_depth" / "smoke" / "seed_0"
+        assert (exported / "offline_fit.json").read_bytes() == (run / "offline_fit.json").read_bytes()
+        out = root / "fit_report"
+        assert main(["report", "--runs", str(root / "runs"), "--out", str(out), "--table", "per_task"]) == 0
+        table = (out / "offline_fit_smoke.md").read_text()
+        assert f"{fit.training_policy:.3f} (n=1)" in table and "| DP [ours, smoke] |" not in table  # not analysed
+        assert main(["analyze", "fit", "--run", str(root / "runs"), "--seed", "-1"]) == 2
+        assert capsys.readouterr().err.startswith("error:")
+    finally:  # the module's other tests see the runs as `harness run` left them
+        (run / "run.json").write_bytes(record_bytes)
+        for analysed in (run, blind):
+            RunDir(analysed).offline_fit.unlink(missing_ok=True)
+        shutil.rmtree(root / "exported", ignore_errors=True)
 
 
 def test_run_writes_complete_records(smoke_run):

@@ -74,6 +74,32 @@ def test_reliance_by_input_round_trips_and_a_damaged_file_is_one_clear_error(tmp
         run.input_reliance()
 
 
+def test_offline_fit_round_trips_knows_its_record_and_a_damaged_file_is_one_clear_error(tmp_path):
+    from types import SimpleNamespace
+
+    from harness.runs import ActionFit, RunDir
+
+    written = ActionFit("2026-12-24T08:00:00", "ab" * 32, "cd" * 32, 256, 0, 0.25, 0.54, 0.23, 0.60, 0.54,
+                        "c0ffee", "cpu")
+    run = RunDir(tmp_path)
+    assert run.action_fit() is None
+    run.offline_fit.write_text(json.dumps(written.to_json()))
+    assert run.action_fit() == written
+    record = SimpleNamespace(finished="2026-12-24T08:00:00", dataset=SimpleNamespace(content_hash="ab" * 32),
+                             vision_dataset=SimpleNamespace(content_hash="cd" * 32))
+    assert written.of_record(record)
+    # a rerun of the seed (another finish), other training demos or no held-out demos: not these weights'
+    assert not written.of_record(SimpleNamespace(**{**vars(record), "finished": "2026-12-25T08:00:00"}))
+    assert not written.of_record(SimpleNamespace(**{**vars(record), "dataset": SimpleNamespace(content_hash="0")}))
+    assert not written.of_record(SimpleNamespace(**{**vars(record), "vision_dataset": None}))
+    run.offline_fit.write_text('{"windows": 256}')
+    with pytest.raises(HarnessError, match="offline_fit.json"):
+        run.action_fit()
+    run.offline_fit.write_text("[1]")
+    with pytest.raises(HarnessError, match="not an offline-fit record"):
+        run.action_fit()
+
+
 def test_restart_removes_every_file_of_the_old_weights(tmp_path, capsys):
     """--restart wipes the old run's record, logs, checkpoint and weights, and its re-evaluations and
     reliance by input too: left there, an export would carry them beside the new record."""
@@ -84,6 +110,7 @@ def test_restart_removes_every_file_of_the_old_weights(tmp_path, capsys):
     run = RunDir(tmp_path / "seed_0")
     old = [run.record_path, run.eval_log, run.train_log, run.vision_log, run.checkpoint, run.weights,
            run.eval_weights, run.path / "eval_20_hierarchical_action-false.json", run.reliance_by_input,
+           run.offline_fit,
            run.videos / "episode_0.mp4", run.analysis / "spectrum.csv"]
     for path in [*old, run.lock]:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -35,7 +35,7 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
     """See the module docstring; `device` defaults to the one the run trained on (the probe's noise
     and timesteps are drawn there: another device draws others)."""
     from harness import provenance
-    from harness.devices import resolve_device
+    from harness.devices import analysis_device
     from harness.evaluate.vision import HeldOutWindows, shuffle_reliance
     from harness.policy_factory import policy_source_hash
     from harness.runs import RunDir, load_finished
@@ -45,15 +45,7 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
             record.config.vision_probe is None or record.vision_dataset is None or not record.vision):
         raise HarnessError(f"{run}: its training measured no vision reliance, so it names no held-out demos to "
                            "probe on and no probe to check against")
-    trained_on = record.device if record is not None else "cpu"
-    try:
-        torch_device = resolve_device(device or trained_on)
-    except HarnessError as exc:
-        if device:
-            raise
-        raise HarnessError(f"{run} trained on {trained_on}, where its probe's noise and timesteps were drawn: analyse "
-                           "it on a machine with that device (another draws other noise, and the check against "
-                           f"training's probe would refuse the result) [{exc}]") from exc
+    torch_device = analysis_device(run, record.device if record is not None else "cpu", device)
     finished = load_finished(run, torch_device)  # refuses a missing or unfinished run first
     record, policy, config = finished.record, finished.policy, finished.config
     probe, final = config.vision_probe, record.vision_final

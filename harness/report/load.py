@@ -197,7 +197,7 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
                      "episodes": record.config.eval.episodes,
                      "episode_cap": record.config.eval.max_episode_steps or _task_episode_cap(record),
                      "vision": record.vision, "layouts": record.layouts,
-                     "inputs": _input_reliance(record, path),
+                     "inputs": _input_reliance(record, path), "fit": _action_fit(record, path),
                      **run_cost(record), "path": str(path)})
     frame = pd.DataFrame(rows)
     if frame.empty:
@@ -233,6 +233,21 @@ def _input_reliance(record, path: Path):
               "weights (its held-out demos or last probe differ; run `harness analyze reliance` again)")
         return None
     return inputs
+
+
+def _action_fit(record, path: Path):
+    """The run's offline fit where it is of these weights (the record's training and held-out demos,
+    its finish); a damaged or stale file is said and left out."""
+    try:
+        fit = RunDir(path).action_fit()
+    except HarnessError as exc:
+        print(f"warning: offline fit left out: {exc}")
+        return None
+    if fit is not None and not fit.of_record(record):
+        print(f"warning: offline fit left out: {RunDir(path).offline_fit} is not of this record's weights (its "
+              "demos or the training's finish differ; run `harness analyze fit` again)")
+        return None
+    return fit
 
 
 def run_cost(record) -> dict[str, float]:

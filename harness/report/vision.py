@@ -28,10 +28,11 @@ def final_reliance(vision: list) -> float:
     return vision[-1].reliance if vision else np.nan
 
 
-def _mean_cell(values: pd.Series, digits: int) -> tuple[str, float]:
-    """A cell's text (mean ± population std over seeds, n) and its mean."""
+def _mean_cell(values: pd.Series, digits: int, sign: str = "+") -> tuple[str, float]:
+    """A cell's text (mean ± population std over seeds, n) and its mean; `sign` "" for a quantity that
+    is never negative."""
     spread = f" ± {values.std(ddof=0):.{digits}f}" if len(values) > 1 else ""
-    return f"{values.mean():+.{digits}f}{spread} (n={len(values)})", float(values.mean())
+    return f"{values.mean():{sign}.{digits}f}{spread} (n={len(values)})", float(values.mean())
 
 
 def _method_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -90,6 +91,32 @@ def input_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFram
         return cells
 
     return _method_table(df, columns, method_key, cells_of)
+
+
+# The offline fit's columns per task: ActionFit field, column name.
+FIT_COLUMNS = (("training_policy", "training"), ("held_out_policy", "unseen"),
+               ("held_out_shuffled", "unseen, images shuffled"), ("held_out_mean_action", "mean action (unseen)"))
+
+
+def fit_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: our methods; per task, the final weights' executed-action error on training demos, on
+    unseen layouts, on unseen layouts with the images shuffled, and a constant mean action's on unseen
+    layouts (`harness analyze fit`), mean ± std over the seeds analysed. No cell is marked best (the
+    means returned are empty): the shuffled column's larger error is the policy reading its images,
+    not a worse fit, and the mean action's is a reference."""
+    df = runs[(runs.suite == suite) & runs.fit.notna()]
+    columns = [f"{task}: {name}" for task in dict.fromkeys(df.task) for _, name in FIT_COLUMNS]
+
+    def cells_of(task: str, runs_of_task: pd.DataFrame) -> dict:
+        cells = {}
+        for field_name, name in FIT_COLUMNS:
+            values = pd.Series([getattr(fit, field_name) for fit in runs_of_task.fit], dtype=float).dropna()
+            if not values.empty:
+                cells[f"{task}: {name}"] = _mean_cell(values, 3, sign="")
+        return cells
+
+    cells, means = _method_table(df, columns, method_key, cells_of)
+    return cells, pd.DataFrame(index=means.index, columns=means.columns, dtype=float)
 
 
 def draw_reliance(ax, group: pd.DataFrame, style: dict, label: str) -> None:

@@ -121,6 +121,14 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
                              "across windows, the others kept (`harness analyze reliance`; its visual inputs "
                              "together give the vision reliance above), mean $\\pm$ std over the seeds analysed. "
                              + per_seed, paper_delta=False)
+            if runs[runs.suite == suite].fit.notna().any():
+                cells, means = vision.fit_table(runs, suite, method_key)
+                writer.table(f"offline_fit_{suite}", cells, means, "Offline fit (not a paper table): the final "
+                             "weights' executed actions' mean absolute error against the demonstrator's "
+                             "(environment units, lower is better; `harness analyze fit`) on windows of the "
+                             "training demos, of held-out demos (unseen layouts), of those with every visual input "
+                             "from another window, and a constant mean action's on the held-out ones, mean $\\pm$ "
+                             "std over the seeds analysed. " + per_seed, paper_delta=False)
             layout_figure = vision.success_by_layout(runs, suite, out, method_key,
                                                      method_styles(suite_methods(runs[runs.suite == suite])))
             if layout_figure is not None:
