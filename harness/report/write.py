@@ -64,6 +64,25 @@ NOTES = ("rows marked (paper) are the paper's numbers; a row marked (older code 
          "hash to H; --- = no run.")
 
 
+# Not paper tables: whether each policy uses its visual input and fits its demos. Per suite where a run
+# has the column: name, which runs have it, the table, its caption.
+VISION_TABLES = (
+    ("vision", lambda runs: runs.vision.map(bool), vision.vision_table,
+     "Vision reliance (not a paper table): the final weights' relative rise of the held-out loss when the visual "
+     "input is shuffled across windows (harness.evaluate.vision; ~0: the policy acts from proprioception alone), "
+     "mean $\\pm$ std over seeds, beside the runs' mean success. "),
+    ("vision_inputs", lambda runs: runs.inputs.notna(), vision.input_table,
+     "Reliance by input (not a paper table): the final weights' relative rise of the held-out loss with one input "
+     "alone shuffled across windows, the others kept (`harness analyze reliance`; its visual inputs together give "
+     "the vision reliance above), mean $\\pm$ std over the seeds analysed. "),
+    ("offline_fit", lambda runs: runs.fit.notna(), vision.fit_table,
+     "Offline fit (not a paper table): the final weights' executed actions' mean absolute error against the "
+     "demonstrator's (environment units, lower is better; `harness analyze fit`) on windows of the training demos, "
+     "of held-out demos (unseen layouts), of those with every visual input from another window, and a constant "
+     "mean action's on the held-out ones, mean $\\pm$ std over the seeds analysed. "),
+)
+
+
 def write_report(runs_root: Path, out: Path, table_names: list[str] | None = None,
                  compare_paper: bool = False, ci: bool = False, older_code: bool = False) -> pd.DataFrame:
     """Every table asked for; `ci` adds, per suite, an `intervals_<suite>` table (rliable's mean and
@@ -107,28 +126,11 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
             writer.table(f"per_task_{suite}", cells, means, f"Success per task on {suite} (the appendix's "
                          "per-task table). " + protocol)
             written.append(learning_curves(runs, suite, out))
-            if runs[runs.suite == suite].vision.map(bool).any():
-                cells, means = vision.vision_table(runs, suite, method_key)
-                writer.table(f"vision_{suite}", cells, means, "Vision reliance (not a paper table): the final "
-                             "weights' relative rise of the held-out loss when the visual input is shuffled "
-                             "across windows (harness.evaluate.vision; ~0: the policy acts from proprioception "
-                             "alone), mean $\\pm$ std over seeds, beside the runs' mean success. " + per_seed,
-                             paper_delta=False)
-            if runs[runs.suite == suite].inputs.notna().any():
-                cells, means = vision.input_table(runs, suite, method_key)
-                writer.table(f"vision_inputs_{suite}", cells, means, "Reliance by input (not a paper table): "
-                             "the final weights' relative rise of the held-out loss with one input alone shuffled "
-                             "across windows, the others kept (`harness analyze reliance`; its visual inputs "
-                             "together give the vision reliance above), mean $\\pm$ std over the seeds analysed. "
-                             + per_seed, paper_delta=False)
-            if runs[runs.suite == suite].fit.notna().any():
-                cells, means = vision.fit_table(runs, suite, method_key)
-                writer.table(f"offline_fit_{suite}", cells, means, "Offline fit (not a paper table): the final "
-                             "weights' executed actions' mean absolute error against the demonstrator's "
-                             "(environment units, lower is better; `harness analyze fit`) on windows of the "
-                             "training demos, of held-out demos (unseen layouts), of those with every visual input "
-                             "from another window, and a constant mean action's on the held-out ones, mean $\\pm$ "
-                             "std over the seeds analysed. " + per_seed, paper_delta=False)
+            of_suite = runs[runs.suite == suite]
+            for name, present, table_of, caption in VISION_TABLES:
+                if present(of_suite).any():
+                    cells, means = table_of(runs, suite, method_key)
+                    writer.table(f"{name}_{suite}", cells, means, caption + per_seed, paper_delta=False)
             layout_figure = vision.success_by_layout(runs, suite, out, method_key,
                                                      method_styles(suite_methods(runs[runs.suite == suite])))
             if layout_figure is not None:
