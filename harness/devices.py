@@ -47,16 +47,16 @@ def resolve_device(spec: str):
 
 def analysis_device(run, trained_on: str, requested: str | None):
     """The device an analysis of a finished run computes on: `requested`, else the one the run trained
-    on, where its probe's noise and timesteps were drawn (another device draws other noise, so the
-    numbers are not the same measure). That one missing here is one HarnessError saying so."""
+    on, where its probe drew its noise and timesteps (another device draws other noise, so the numbers
+    are not the same measure). That one missing here is one HarnessError saying so."""
     try:
         return resolve_device(requested or trained_on)
     except HarnessError as exc:
         if requested:
             raise
-        raise HarnessError(f"{run} trained on {trained_on}, where its probe's noise and timesteps were drawn: analyse "
-                           "it on a machine with that device (another draws other noise, so the result would not "
-                           f"be the same measure) [{exc}]") from exc
+        raise HarnessError(f"{run} trained on {trained_on}: analyse it on a machine with that device or name one with "
+                           "--device (another device draws other noise, so its numbers are not the same measure as "
+                           f"training's) [{exc}]") from exc
 
 
 def device_name(device) -> str:

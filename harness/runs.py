@@ -255,7 +255,8 @@ class ActionFit:
     record_finished: str  # the record's `finished`: which training's weights these are
     dataset_hash: str
     vision_dataset_hash: str | None
-    windows: int
+    windows: int  # of the training demos
+    held_out_windows: int | None
     seed: int  # the reverse process's noise and the derangement
     training_policy: float
     training_mean_action: float
@@ -686,6 +687,18 @@ def _read_analysis(path: Path, cls):
     return cls.from_json(values, str(path))
 
 
+def finished_record(path: Path) -> RunRecord:
+    """The record of a run with finished weights; one HarnessError for a folder that is not a run or
+    a run not finished (what load_finished, and an analysis before it picks a device, check first)."""
+    run_dir = RunDir(path)
+    if not run_dir.record_path.exists():
+        raise HarnessError(f"{path} is not a run directory (no run.json)")
+    record = read_record(run_dir.record_path)
+    if record.status != "complete" or not run_dir.weights.exists():
+        raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
+    return record
+
+
 def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, Any]] | None = None) -> FinishedRun:
     """`options` ({policy: {key: value}}, as `--option` parses them) change the policy built around
     the weights, for an inference-only change such as H3DP's `hierarchical_action`; one that changes
@@ -697,13 +710,8 @@ def load_finished(path: Path, device: str = "cpu", options: dict[str, dict[str, 
     from harness.data.demo_store import DemoDataset
     from harness.policy_factory import build_policy, policy_config, policy_context_for
 
-    path = Path(path)
-    if not (path / "run.json").exists():
-        raise HarnessError(f"{path} is not a run directory (no run.json)")
     run_dir = RunDir(path)
-    record = read_record(run_dir.record_path)
-    if record.status != "complete" or not run_dir.weights.exists():
-        raise HarnessError(f"{path} has no finished weights (status {record.status!r})")
+    record = finished_record(path)
     config = record.config
     if options:
         check_option_policies(options, [config.policy], "this run's policy")

@@ -14,8 +14,8 @@
 # usage: scripts/study_x3.sh WORKER      start one per core, a few seconds apart (e.g. A, then B)
 # env:   STUDY_CODE  a worktree at STUDY_COMMIT (default: ../study beside this checkout;
 #                    make it with `git worktree add --detach ../study 4a1a45d`)
-#        DIAG_CODE   the checkout the diagnostics run from (default: this one); name a clean worktree
-#                    while this one is being edited, so that each file records a clean code SHA
+#        DIAG_CODE   the checkout the diagnostics run from (default: this one), refused with uncommitted
+#                    changes (each file records its code SHA); name a clean worktree while this one is edited
 #        RUNS        the results store (default: runs/pmask_x3)    DATA  demo stores (default: data)
 #        LOGS        one log a job (default: runs/logs)
 # bash reads a script as it runs it: change this file (or check out another version) only while no
@@ -45,7 +45,11 @@ if [[ $(sha256sum "$budget" 2>/dev/null | cut -d' ' -f1) != "$BUDGET_SHA256" ]];
   exit 2
 fi
 [ -x "$python" ] || { echo "error: no $python (bash scripts/setup.sh)" >&2; exit 2; }
-[ -f "$diag/harness/cli.py" ] || { echo "error: DIAG_CODE $diag is not a checkout of this project" >&2; exit 2; }
+[ -f "$diag/harness/report/offline_fit.py" ] || { echo "error: DIAG_CODE $diag is not a checkout of this project with \`harness analyze fit\`" >&2; exit 2; }
+if [ -n "$(git -C "$diag" status --porcelain --untracked-files=no 2>&1)" ]; then
+  echo "error: DIAG_CODE $diag has uncommitted changes, which its analyses would record as a -dirty code SHA; commit them or name a clean worktree (git worktree add --detach ../diag HEAD)" >&2
+  exit 2
+fi
 mkdir -p "$logs"
 export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl OMP_NUM_THREADS=1
 

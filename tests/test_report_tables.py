@@ -236,14 +236,14 @@ def test_the_offline_fit_table_holds_only_fits_of_the_records_weights(tmp_path, 
     run = RunDir(tmp_path / relative)
     shutil.copytree(study / relative, run.path)
     record = run.record()
-    fit = ActionFit(record.finished, record.dataset.content_hash, record.vision_dataset.content_hash, 256, 0,
+    fit = ActionFit(record.finished, record.dataset.content_hash, record.vision_dataset.content_hash, 256, 256, 0,
                     0.267, 0.541, 0.245, 0.533, 0.542, "c0ffee", "cpu")
     run.offline_fit.write_text(json.dumps(fit.to_json()))
     assert load_runs(tmp_path).fit.iloc[0] == fit
     write_report(tmp_path, tmp_path / "report", ["per_task"])
     table = (tmp_path / "report" / "offline_fit_metaworld.md").read_text()
     assert "peg-insert-side: unseen, images shuffled" in table
-    assert "| 0.267 (n=1) | 0.245 (n=1) | 0.533 (n=1) | 0.542 (n=1) |" in table
+    assert "| 0.267 (n=1) | 0.541 (n=1) | 0.245 (n=1) | 0.533 (n=1) | 0.542 (n=1) |" in table
     tex = (tmp_path / "report" / "offline_fit_metaworld.tex").read_text()
     assert "0.267" in tex and "bfseries" not in tex  # and the vision table beside it does bold
     assert "bfseries" in (tmp_path / "report" / "vision_metaworld.tex").read_text()

@@ -111,6 +111,10 @@ def test_offline_fit_of_finished_runs(smoke_run, capsys, monkeypatch):
     _, root = smoke_run
     base = root / "runs" / "smoke" / "button-press-topdown"
     run, blind = base / "dp_depth" / "smoke" / "seed_0", base / "dp-blind" / "smoke" / "seed_0"
+
+    def finished_windows(path):  # the probe's held-out windows (the training ones are as many)
+        return RunDir(path).record().vision_final.windows
+
     record_bytes = (run / "run.json").read_bytes()
     try:
         # a record whose held-out store is not the one on disk: refused, nothing written
@@ -125,6 +129,7 @@ def test_offline_fit_of_finished_runs(smoke_run, capsys, monkeypatch):
         assert main(["analyze", "fit", "--run", str(run)]) == 0  # on the device it trained on
         fit = RunDir(run).action_fit()
         assert fit.of_record(RunDir(run).record()) and fit.device == "cpu" and fit.seed == 0
+        assert fit.windows == fit.held_out_windows == finished_windows(run)
         assert fit == offline_fit.analyze_fit(run, seed=0)
         assert all(np.isfinite(v) and v > 0 for v in (fit.held_out_policy, fit.held_out_shuffled, fit.training_policy))
         assert fit.held_out_shuffled != fit.held_out_policy

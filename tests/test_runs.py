@@ -1,5 +1,6 @@
 """The typed run record: its JSON form round-trips, and the committed records read as RunRecords."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -79,7 +80,7 @@ def test_offline_fit_round_trips_knows_its_record_and_a_damaged_file_is_one_clea
 
     from harness.runs import ActionFit, RunDir
 
-    written = ActionFit("2026-12-24T08:00:00", "ab" * 32, "cd" * 32, 256, 0, 0.25, 0.54, 0.23, 0.60, 0.54,
+    written = ActionFit("2026-12-24T08:00:00", "ab" * 32, "cd" * 32, 256, 256, 0, 0.25, 0.54, 0.23, 0.60, 0.54,
                         "c0ffee", "cpu")
     run = RunDir(tmp_path)
     assert run.action_fit() is None
@@ -92,6 +93,13 @@ def test_offline_fit_round_trips_knows_its_record_and_a_damaged_file_is_one_clea
     assert not written.of_record(SimpleNamespace(**{**vars(record), "finished": "2026-12-25T08:00:00"}))
     assert not written.of_record(SimpleNamespace(**{**vars(record), "dataset": SimpleNamespace(content_hash="0")}))
     assert not written.of_record(SimpleNamespace(**{**vars(record), "vision_dataset": None}))
+    # a run trained without the vision probe: its fit has training columns alone, and is its record's
+    unprobed = dataclasses.replace(written, vision_dataset_hash=None, held_out_windows=None, held_out_policy=None,
+                                   held_out_shuffled=None, held_out_mean_action=None)
+    run.offline_fit.write_text(json.dumps(unprobed.to_json()))
+    assert run.action_fit() == unprobed
+    assert unprobed.of_record(SimpleNamespace(**{**vars(record), "vision_dataset": None}))
+    assert not unprobed.of_record(record)
     run.offline_fit.write_text('{"windows": 256}')
     with pytest.raises(HarnessError, match="offline_fit.json"):
         run.action_fit()

@@ -38,15 +38,14 @@ def analyze_reliance(run: Path, device: str | None = None) -> InputReliance:
     from harness.devices import analysis_device
     from harness.evaluate.vision import HeldOutWindows, shuffle_reliance
     from harness.policy_factory import policy_source_hash
-    from harness.runs import RunDir, load_finished
+    from harness.runs import finished_record, load_finished
 
-    record = RunDir(run).record() if (Path(run) / "run.json").exists() else None
-    if record is not None and record.status == "complete" and (
-            record.config.vision_probe is None or record.vision_dataset is None or not record.vision):
+    record = finished_record(run)  # a missing or unfinished run: refused before anything else
+    if record.config.vision_probe is None or record.vision_dataset is None or not record.vision:
         raise HarnessError(f"{run}: its training measured no vision reliance, so it names no held-out demos to "
                            "probe on and no probe to check against")
-    torch_device = analysis_device(run, record.device if record is not None else "cpu", device)
-    finished = load_finished(run, torch_device)  # refuses a missing or unfinished run first
+    torch_device = analysis_device(run, record.device, device)
+    finished = load_finished(run, torch_device)
     record, policy, config = finished.record, finished.policy, finished.config
     probe, final = config.vision_probe, record.vision_final
     held_out = finished.held_out_demos()

@@ -62,11 +62,13 @@ def analyze_fit(run: Path, device: str | None = None, seed: int = 0) -> ActionFi
     from harness.devices import analysis_device
     from harness.evaluate.vision import HeldOutWindows, derangement
     from harness.policy_factory import policy_source_hash
-    from harness.runs import RunDir, load_finished
+    from harness.runs import finished_record, load_finished
 
-    record = RunDir(run).record() if (Path(run) / "run.json").exists() else None
-    torch_device = analysis_device(run, record.device if record is not None else "cpu", device)
-    finished = load_finished(run, torch_device)  # refuses a missing or unfinished run first
+    record = finished_record(run)  # a missing or unfinished run: refused before anything else
+    if record.finished is None:
+        raise HarnessError(f"{run}: its record names no finish time, which ties an offline fit to its weights")
+    torch_device = analysis_device(run, record.device, device)
+    finished = load_finished(run, torch_device)
     record, config, policy = finished.record, finished.config, finished.policy
     if record.policy_source_hash and policy_source_hash(config.policy) != record.policy_source_hash:
         raise HarnessError(f"{run}: the policy's code changed since this run trained; measure it from a checkout "
@@ -102,10 +104,15 @@ def analyze_fit(run: Path, device: str | None = None, seed: int = 0) -> ActionFi
     result = ActionFit(
         record_finished=record.finished, dataset_hash=record.dataset.content_hash,
         vision_dataset_hash=record.vision_dataset.content_hash if has_held_out else None,
-        windows=len(windows["training"]["action"]), seed=seed,
+        windows=len(windows["training"]["action"]),
+        held_out_windows=len(windows["held_out"]["action"]) if has_held_out else None, seed=seed,
         training_policy=error(windows["training"]), training_mean_action=error(windows["training"], mean_action),
         held_out_policy=held_out, held_out_shuffled=shuffled, held_out_mean_action=held_out_mean,
         code_sha=provenance.code_sha(), device=str(torch_device))
+    errors = (result.training_policy, held_out, shuffled)
+    if not all(np.isfinite(value) for value in errors if value is not None):
+        raise HarnessError(f"{run}: the policy's actions are not finite (errors {errors}); its weights have "
+                           "diverged, and nothing is written")
     out = finished.run_dir.offline_fit
     write_json_atomic(out, result.to_json())
     identity = record.identity
@@ -113,9 +120,9 @@ def analyze_fit(run: Path, device: str | None = None, seed: int = 0) -> ActionFi
     def number(value: float | None) -> str:
         return "—" if value is None else f"{value:.3f}"
 
-    print(f"{identity.task} {identity.policy} seed {identity.seed}: executed-action error over {result.windows} "
-          f"windows, training {result.training_policy:.3f} (mean action {result.training_mean_action:.3f}), "
-          f"unseen layouts {number(held_out)} (mean action {number(held_out_mean)}), "
-          f"unseen with images shuffled {number(shuffled)}")
+    print(f"{identity.task} {identity.policy} seed {identity.seed}: executed-action error, training "
+          f"({result.windows} windows) {result.training_policy:.3f} (mean action {result.training_mean_action:.3f}), "
+          f"unseen layouts ({result.held_out_windows or 0} windows) {number(held_out)} "
+          f"(mean action {number(held_out_mean)}), unseen with images shuffled {number(shuffled)}")
     print(f"wrote {out}")
     return result

@@ -94,14 +94,15 @@ def input_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFram
 
 
 # The offline fit's columns per task: ActionFit field, column name.
-FIT_COLUMNS = (("training_policy", "training"), ("held_out_policy", "unseen"),
-               ("held_out_shuffled", "unseen, images shuffled"), ("held_out_mean_action", "mean action (unseen)"))
+FIT_COLUMNS = (("training_policy", "training"), ("training_mean_action", "mean action (training)"),
+               ("held_out_policy", "unseen"), ("held_out_shuffled", "unseen, images shuffled"),
+               ("held_out_mean_action", "mean action (unseen)"))
 
 
 def fit_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: our methods; per task, the final weights' executed-action error on training demos, on
-    unseen layouts, on unseen layouts with the images shuffled, and a constant mean action's on unseen
-    layouts (`harness analyze fit`), mean ± std over the seeds analysed. No cell is marked best (the
+    """Rows: our methods; per task, the final weights' executed-action error on training demos and a
+    constant mean action's there, then on unseen layouts, on unseen layouts with the images shuffled,
+    and the mean action's there (`harness analyze fit`), mean ± std over the seeds analysed. No cell is marked best (the
     means returned are empty): the shuffled column's larger error is the policy reading its images,
     not a worse fit, and the mean action's is a reference."""
     df = runs[(runs.suite == suite) & runs.fit.notna()]

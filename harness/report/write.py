@@ -77,9 +77,10 @@ VISION_TABLES = (
      "the vision reliance above), mean $\\pm$ std over the seeds analysed. "),
     ("offline_fit", lambda runs: runs.fit.notna(), vision.fit_table,
      "Offline fit (not a paper table): the final weights' executed actions' mean absolute error against the "
-     "demonstrator's (environment units, lower is better; `harness analyze fit`) on windows of the training demos, "
-     "of held-out demos (unseen layouts), of those with every visual input from another window, and a constant "
-     "mean action's on the held-out ones, mean $\\pm$ std over the seeds analysed. "),
+     "demonstrator's (environment units, lower is better; `harness analyze fit`, its --seed and --device in each "
+     "run's offline_fit.json) on windows of the training demos and a constant training-mean action's there, then "
+     "on held-out demos (unseen layouts), on those with every visual input from another window, and the mean "
+     "action's on them, mean $\\pm$ std over the seeds analysed. "),
 )
 
 
