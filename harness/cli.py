@@ -353,9 +353,10 @@ def cmd_analyze_reliance(args: argparse.Namespace) -> int:
 
 
 def cmd_analyze_fit(args: argparse.Namespace) -> int:
+    from harness.budgets import parse_options
     from harness.report.offline_fit import analyze_fit
 
-    analyze_fit(Path(args.run), args.device, args.seed)
+    analyze_fit(Path(args.run), args.device, args.seed, parse_options(args.option))
     return 0
 
 
@@ -570,6 +571,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", type=_device, help=f"{DEVICE_CHOICES} (default: the one the run trained on)")
     p.add_argument("--seed", type=_count(0, 2**31 - 1), default=0,
                    help="the reverse process's noise and the derangement of the images (default 0)")
+    p.add_argument("--option", action="append", metavar="POLICY.KEY=VALUE",
+                   help="an inference-only policy option over the run's, e.g. h3dp.hierarchical_action=false "
+                   "(repeatable; written to offline_fit_<option>.json)")
     p.set_defaults(func=cmd_analyze_fit)
 
     p = sub.add_parser("export", help="copy the small records of finished runs (run.json, its logs, "

@@ -13,7 +13,8 @@
         eval_<N>[_<mode>].json  re-evaluations (`harness eval`)
         videos/*.mp4
         reliance_by_input.json  `harness analyze reliance`: the final weights' reliance on each input
-        offline_fit.json     `harness analyze fit`: the final weights' executed-action error on demos
+        offline_fit[_<mode>].json  `harness analyze fit`: the final weights' executed-action error on
+                             demos (a mode: an inference-only `--option`, as `harness eval` names its files)
         analysis/            `harness analyze spectrum` output
         tensorboard/, wandb/ the optional logger's files
 
@@ -265,6 +266,7 @@ class ActionFit:
     held_out_mean_action: float | None
     code_sha: str  # the checkout that measured this (the run's own code is in its record)
     device: str
+    policy_options: dict[str, Any] = field(default_factory=dict)  # `--option`s over the run's own
 
     def to_json(self) -> dict:
         return dataclasses.asdict(self)
@@ -466,7 +468,7 @@ class RunDir:
         self.tensorboard = self.path / "tensorboard"
         self.analysis = self.path / "analysis"
         self.reliance_by_input = self.path / "reliance_by_input.json"
-        self.offline_fit = self.path / "offline_fit.json"
+        self.offline_fit = self.offline_fit_in(None)
         self.lock = self.path / ".lock"
 
     @classmethod
@@ -488,9 +490,15 @@ class RunDir:
         re-evaluations, its analyses (reliance by input, offline fit) and run.json, last (a copy cut short
         in between holds no record). Never weights, checkpoints, videos or a dashboard's files."""
         logs = [path for path in (self.eval_log, self.train_log, self.vision_log) if path.exists()]
-        analyses = [path for path in (self.reliance_by_input, self.offline_fit) if path.exists()]
+        analyses = ([self.reliance_by_input] if self.reliance_by_input.exists() else []) + sorted(
+            path for path in self.path.glob("offline_fit*.json") if not path.is_dir())
         return (logs + sorted(path for path in self.path.glob("eval_*.json") if not path.is_dir()) + analyses
                 + [self.record_path])
+
+    def offline_fit_in(self, mode_label: str | None) -> Path:
+        """`harness analyze fit`'s file for a mode (an `--option` over the run's own); `offline_fit`
+        for the run as it trained, the one the report tables."""
+        return self.path / f"offline_fit{'_' + mode_label if mode_label else ''}.json"
 
     def reevaluation(self, episodes: int, mode_label: str | None) -> Path:
         return self.path / f"eval_{episodes}{'_' + mode_label if mode_label else ''}.json"

@@ -162,9 +162,18 @@ def test_offline_fit_of_finished_runs(smoke_run, capsys, monkeypatch):
         assert perfect.training_mean_action == fit.training_mean_action > 0
 
         assert main(["analyze", "fit", "--run", str(run)]) == 0
+        # An --option over the run's own goes to its own file, which says so; one that acts only in
+        # training (p-masking) leaves eval-mode actions as they were; another policy's option is refused.
+        assert main(["analyze", "fit", "--run", str(run), "--option", "dp_depth.proprio_mask=true"]) == 0
+        masked = json.loads((run / "offline_fit_proprio_mask-true.json").read_text())
+        assert masked["policy_options"] == {"proprio_mask": True} and RunDir(run).action_fit().policy_options == {}
+        assert masked["training_policy"] == fit.training_policy and masked["held_out_policy"] == fit.held_out_policy
+        assert main(["analyze", "fit", "--run", str(run), "--option", "h3dp.hierarchical_action=false"]) == 2
+        assert capsys.readouterr().err.startswith("error:")
         assert main(["export", "--runs", str(root / "runs"), "--into", str(root / "exported")]) == 0
         exported = root / "exported" / "smoke" / "button-press-topdown" / "dp_depth" / "smoke" / "seed_0"
-        assert (exported / "offline_fit.json").read_bytes() == (run / "offline_fit.json").read_bytes()
+        for name in ("offline_fit.json", "offline_fit_proprio_mask-true.json"):
+            assert (exported / name).read_bytes() == (run / name).read_bytes()
         out = root / "fit_report"
         assert main(["report", "--runs", str(root / "runs"), "--out", str(out), "--table", "per_task"]) == 0
         table = (out / "offline_fit_smoke.md").read_text()
@@ -174,7 +183,8 @@ def test_offline_fit_of_finished_runs(smoke_run, capsys, monkeypatch):
     finally:  # the module's other tests see the runs as `harness run` left them
         (run / "run.json").write_bytes(record_bytes)
         for analysed in (run, blind):
-            RunDir(analysed).offline_fit.unlink(missing_ok=True)
+            for file in analysed.glob("offline_fit*.json"):
+                file.unlink()
         shutil.rmtree(root / "exported", ignore_errors=True)
 
 

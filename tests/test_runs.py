@@ -118,7 +118,7 @@ def test_restart_removes_every_file_of_the_old_weights(tmp_path, capsys):
     run = RunDir(tmp_path / "seed_0")
     old = [run.record_path, run.eval_log, run.train_log, run.vision_log, run.checkpoint, run.weights,
            run.eval_weights, run.path / "eval_20_hierarchical_action-false.json", run.reliance_by_input,
-           run.offline_fit,
+           run.offline_fit, run.offline_fit_in("hierarchical_action-false"),
            run.videos / "episode_0.mp4", run.analysis / "spectrum.csv"]
     for path in [*old, run.lock]:
         path.parent.mkdir(parents=True, exist_ok=True)

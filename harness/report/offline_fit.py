@@ -18,12 +18,15 @@ says the policy fit its demos' layouts without generalising; one near the mean a
 it has not fit its demos; a policy that ignores its images errs the same with them shuffled. A run
 trained without the probe has no held-out demos: its training columns alone are measured, on as many
 windows as the probe's default. Written to the run's `offline_fit.json` (a record file: `harness
-export` copies it, `harness report` tables it as `offline_fit_<suite>`); a line is printed.
+export` copies it, `harness report` tables it as `offline_fit_<suite>`); with an inference-only
+`--option` (H3DP's `hierarchical_action=false`: f̂_K at every stage), to `offline_fit_<option>.json`
+beside it, which export copies and the report does not table; a line is printed.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,12 +57,16 @@ def predicted(policy, batch: dict, batch_size: int, seed: int, device):
     return torch.cat(out)
 
 
-def analyze_fit(run: Path, device: str | None = None, seed: int = 0) -> ActionFit:
+def analyze_fit(run: Path, device: str | None = None, seed: int = 0,
+                options: dict[str, dict[str, Any]] | None = None) -> ActionFit:
     """See the module docstring; `device` defaults to the one the run trained on (the reverse
-    process's noise is drawn there: another device draws other noise)."""
+    process's noise is drawn there: another device draws other noise). `options` ({policy: {key:
+    value}}) change the policy built around the weights, for an inference-only change such as H3DP's
+    `hierarchical_action`; the file's name then says which, as `harness eval`'s does."""
     from harness import provenance
     from harness.budgets import VisionProbeConfig
     from harness.devices import analysis_device
+    from harness.evaluate.rerun import options_label
     from harness.evaluate.vision import HeldOutWindows, derangement
     from harness.policy_factory import policy_source_hash
     from harness.runs import finished_record, load_finished
@@ -68,8 +75,9 @@ def analyze_fit(run: Path, device: str | None = None, seed: int = 0) -> ActionFi
     if record.finished is None:
         raise HarnessError(f"{run}: its record names no finish time, which ties an offline fit to its weights")
     torch_device = analysis_device(run, record.device, device)
-    finished = load_finished(run, torch_device)
+    finished = load_finished(run, torch_device, options)
     record, config, policy = finished.record, finished.config, finished.policy
+    policy_options = (options or {}).get(record.config.policy, {})
     if record.policy_source_hash and policy_source_hash(config.policy) != record.policy_source_hash:
         raise HarnessError(f"{run}: the policy's code changed since this run trained; measure it from a checkout "
                            f"at its code {record.code_sha[:12]}")
@@ -108,19 +116,20 @@ def analyze_fit(run: Path, device: str | None = None, seed: int = 0) -> ActionFi
         held_out_windows=len(windows["held_out"]["action"]) if has_held_out else None, seed=seed,
         training_policy=error(windows["training"]), training_mean_action=error(windows["training"], mean_action),
         held_out_policy=held_out, held_out_shuffled=shuffled, held_out_mean_action=held_out_mean,
-        code_sha=provenance.code_sha(), device=str(torch_device))
+        code_sha=provenance.code_sha(), device=str(torch_device), policy_options=policy_options)
     errors = (result.training_policy, held_out, shuffled)
     if not all(np.isfinite(value) for value in errors if value is not None):
         raise HarnessError(f"{run}: the policy's actions are not finite (errors {errors}); its weights have "
                            "diverged, and nothing is written")
-    out = finished.run_dir.offline_fit
+    out = finished.run_dir.offline_fit_in(options_label(policy_options) if policy_options else None)
     write_json_atomic(out, result.to_json())
     identity = record.identity
 
     def number(value: float | None) -> str:
         return "—" if value is None else f"{value:.3f}"
 
-    print(f"{identity.task} {identity.policy} seed {identity.seed}: executed-action error, training "
+    options_text = "".join(f", {key}={value!r}" for key, value in sorted(policy_options.items()))
+    print(f"{identity.task} {identity.policy} seed {identity.seed}{options_text}: executed-action error, training "
           f"({result.windows} windows) {result.training_policy:.3f} (mean action {result.training_mean_action:.3f}), "
           f"unseen layouts ({result.held_out_windows or 0} windows) {number(held_out)} "
           f"(mean action {number(held_out_mean)}), unseen with images shuffled {number(shuffled)}")
