@@ -6,7 +6,8 @@
 # that is complete or held by the other worker and resumes one from its checkpoint, so a worker can
 # be killed and started again at any time. After a job completes, a worker also
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
-#     diagnostic of coarse-to-fine inference (eval_20_hierarchical_action-false.json), and
+#     diagnostic of coarse-to-fine inference (eval_20_hierarchical_action-false.json), and measures
+#     their offline fit so too (offline_fit_hierarchical_action-false.json),
 #   - splits an image run's vision reliance by input (`harness analyze reliance`), and
 #   - measures every run's executed-action error on its training and held-out demos (`harness analyze fit`),
 # each once. Training runs at the study's one code version (STUDY_COMMIT, from its own worktree); the
@@ -106,6 +107,8 @@ while read -r task policy seed; do
   if [[ $policy == h3dp* ]]; then
     once "$run" "$run/eval_20_hierarchical_action-false.json" "$log" "$diag" "$python" -m harness.cli eval \
       --run "$run" --episodes 20 --workers 1 --option "$policy.hierarchical_action=false"
+    once "$run" "$run/offline_fit_hierarchical_action-false.json" "$log" "$diag" "$python" -m harness.cli analyze \
+      fit --run "$run" --option "$policy.hierarchical_action=false"
   fi
   if [[ $policy != dp-blind ]]; then
     once "$run" "$run/reliance_by_input.json" "$log" "$diag" "$python" -m harness.cli analyze reliance --run "$run"
