@@ -13,10 +13,9 @@ import argparse
 
 import torch
 
-from harness.data.demo_store import DemoDataset
 from harness.errors import HarnessError, run_reporting_errors
 from harness.evaluate.vision import HeldOutWindows, denoising_errors
-from harness.runs import dataset_location, load_finished
+from harness.runs import load_finished
 
 
 def main() -> None:
@@ -29,7 +28,7 @@ def main() -> None:
         raise HarnessError(f"{args.run} has no vision probe (its budget sets none)")
     if policy.denoising_stage(torch.zeros(1, dtype=torch.long)) is None:
         raise HarnessError(f"{args.run}: its policy has one condition for every denoising step")
-    held_out = DemoDataset(dataset_location(run.run_dir, record.vision_dataset))
+    held_out = run.held_out_demos()  # refused where it is not the store the run was probed on
     windows = HeldOutWindows.from_dataset(held_out, record.config.horizons, policy.obs_keys, record.config.vision_probe)
     batch_size = record.config.vision_probe.batch_size
     with torch.no_grad():
