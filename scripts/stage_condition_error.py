@@ -28,6 +28,9 @@ def main() -> None:
         raise HarnessError(f"{args.run} has no vision probe (its budget sets none)")
     if policy.denoising_stage(torch.zeros(1, dtype=torch.long)) is None:
         raise HarnessError(f"{args.run}: its policy has one condition for every denoising step")
+    if getattr(policy.config, "train_condition", "final") != "final":
+        raise HarnessError(f"{args.run}: it trained each stage on its own f̂_k (train_condition: stage), so its "
+                           "training loss is already the staged one and the ratio is 1 by construction")
     held_out = run.held_out_demos()  # refused where it is not the store the run was probed on
     windows = HeldOutWindows.from_dataset(held_out, record.config.horizons, policy.obs_keys, record.config.vision_probe)
     batch_size = record.config.vision_probe.batch_size
