@@ -240,6 +240,14 @@ class InputReliance:
         rows = tuple(from_mapping(KeysShuffled, row, f"{where}: rows[{i}]") for i, row in enumerate(values["rows"]))
         return dataclasses.replace(from_mapping(cls, {**values, "rows": ()}, where), rows=rows)
 
+    def of_record(self, record: RunRecord) -> bool:
+        """Whether this is the reliance of this record's final weights: analysed on its held-out demos,
+        its all-visual row the record's last probe."""
+        final = record.vision_final
+        return (record.vision_dataset is not None and final is not None
+                and self.vision_dataset_hash == record.vision_dataset.content_hash
+                and self.recorded_reliance == final.reliance)
+
     def reliance_on(self, key: str) -> float | None:
         """The reliance with `key` alone shuffled; None where the policy has no such input."""
         return next((row.reliance for row in self.rows if row.keys == (key,)), None)

@@ -217,37 +217,32 @@ def load_runs(runs_root: Path) -> pd.DataFrame:
 
 
 def _input_reliance(record, path: Path):
-    """The run's reliance by input where it belongs to these weights (analysed on the record's held-out
-    demos, its all-visual row training's last probe); a damaged or stale file is said and left out,
-    like an unreadable record."""
-    try:
-        inputs = RunDir(path).input_reliance()
-    except HarnessError as exc:
-        print(f"warning: reliance by input left out: {exc}")
-        return None
-    final = record.vision_final
-    if inputs is not None and (record.vision_dataset is None or final is None
-                               or inputs.vision_dataset_hash != record.vision_dataset.content_hash
-                               or inputs.recorded_reliance != final.reliance):
-        print(f"warning: reliance by input left out: {RunDir(path).reliance_by_input} is not of this record's "
-              "weights (its held-out demos or last probe differ; run `harness analyze reliance` again)")
-        return None
-    return inputs
+    """The run's reliance by input where it belongs to these weights (InputReliance.of_record)."""
+    run_dir = RunDir(path)
+    return _analysis_of_record(record, run_dir.input_reliance, run_dir.reliance_by_input, "reliance by input",
+                               "held-out demos or last probe", "harness analyze reliance")
 
 
 def _action_fit(record, path: Path):
-    """The run's offline fit where it is of these weights (the record's training and held-out demos,
-    its finish); a damaged or stale file is said and left out."""
+    """The run's offline fit where it is of these weights (ActionFit.of_record)."""
+    run_dir = RunDir(path)
+    return _analysis_of_record(record, run_dir.action_fit, run_dir.offline_fit, "offline fit",
+                               "demos or the training's finish", "harness analyze fit")
+
+
+def _analysis_of_record(record, read, file: Path, label: str, what_differs: str, command: str):
+    """An analysis file beside a record (`read()`), where it belongs to the record's weights; a damaged or
+    stale file is said and left out, like an unreadable record."""
     try:
-        fit = RunDir(path).action_fit()
+        analysis = read()
     except HarnessError as exc:
-        print(f"warning: offline fit left out: {exc}")
+        print(f"warning: {label} left out: {exc}")
         return None
-    if fit is not None and not fit.of_record(record):
-        print(f"warning: offline fit left out: {RunDir(path).offline_fit} is not of this record's weights (its "
-              "demos or the training's finish differ; run `harness analyze fit` again)")
+    if analysis is not None and not analysis.of_record(record):
+        print(f"warning: {label} left out: {file} is not of this record's weights (its {what_differs} differ; run "
+              f"`{command}` again)")
         return None
-    return fit
+    return analysis
 
 
 def run_cost(record) -> dict[str, float]:
