@@ -169,9 +169,16 @@ def test_a_paper_method_keeps_its_colour_whichever_methods_are_drawn_beside_it()
     assert len({(style["marker"], style["ls"]) for style in beside.values()}) == 4
 
 
-def test_the_figures_of_a_many_task_study_wrap_into_rows(tmp_path):
+def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_row_per_task(tmp_path):
     """The committed `cpu_pmask_x3` records span nine Meta-World tasks: each figure wraps its panels
-    into rows of at most four (one row of nine made the success-by-layout figure 12x as wide as high)."""
+    into rows of at most four (one row of nine made the success-by-layout figure 12x as wide as high),
+    and the tables with a few measures per task have a row per (task, method) (a column per task and
+    measure made the offline fit 41 columns wide), the best cell bold within its task. Every LaTeX
+    table and caption escapes its underscores and tildes (an unescaped one stopped pdflatex), and they
+    compile."""
+    import re
+    import shutil
+    import subprocess
     from pathlib import Path
 
     from matplotlib.image import imread
@@ -182,6 +189,34 @@ def test_the_figures_of_a_many_task_study_wrap_into_rows(tmp_path):
     for name in ("success_by_layout_metaworld.png", "learning_curves_metaworld.png"):
         height, width = imread(tmp_path / name).shape[:2]
         assert width / height < 2.5, (name, width, height)
+    heads = {"vision": "| task | method | reliance | success (%) |",
+             "vision_inputs": "| task | method | rgb | depth | point_cloud_ideal | proprio |",
+             "offline_fit": "| task | method | training | mean action (training) | unseen | unseen, images shuffled "
+                            "| mean action (unseen) |"}
+    for name, head in heads.items():
+        lines = (tmp_path / f"{name}_metaworld.md").read_text().splitlines()
+        assert lines[0] == head, (name, lines[0])
+        tasks = [line.split(" | ")[0].removeprefix("| ") for line in lines[2:]]
+        assert tasks == sorted(tasks, key=tasks.index) and {"peg-insert-side", "shelf-place"} <= set(tasks)
+    # every run behind those rows, a line each, with its folder
+    runs = (tmp_path / "runs_metaworld.md").read_text().split("\n\n")[0].splitlines()[2:]
+    assert len(runs) == len(list(study.glob("metaworld/*/*/*/seed_*/run.json")))
+    assert ("| peg-insert-side | DP3 [ours, cpu_pmask_x3] | 0 | 88.0 | 10 | +8.259 | 0.039 / 0.082 | — | 136.5 "
+            "| 4a1a45d | metaworld/peg-insert-side/dp3/cpu_pmask_x3/seed_0 |") in runs
+    blind = "| peg-insert-side | DP (blind: proprioception only) [ours, cpu_pmask_x3] | +0.000 ± 0.000 (n=3) |"
+    assert blind in (tmp_path / "vision_metaworld.md").read_text()
+    latex = (tmp_path / "vision_metaworld.tex").read_text()
+    # bold per task: the highest reliance on peg-insert-side and on shelf-place, both H3DP's
+    assert "peg-insert-side & H3DP [ours, cpu\\_pmask\\_x3] & \\bfseries +" in latex
+    assert "shelf-place & H3DP [ours, cpu\\_pmask\\_x3] & \\bfseries +" in latex
+    for tex in tmp_path.glob("*.tex"):
+        text = re.sub(r"\\label\{[^}]*\}|\\input\{[^}]*\}", "", tex.read_text())
+        assert not re.search(r"(?<!\\)[_~]", text), (tex.name, re.search(r".{40}(?<!\\)[_~].{40}", text))
+    if shutil.which("pdflatex") is None:
+        pytest.skip("pdflatex not installed (scripts/setup.sh installs it)")
+    compiled = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=120)
+    assert compiled.returncode == 0, compiled.stdout[-2000:]
 
 
 def test_success_panels_share_one_axis_fitted_to_the_highest_curve():
@@ -242,8 +277,9 @@ def test_the_offline_fit_table_holds_only_fits_of_the_records_weights(tmp_path, 
     assert load_runs(tmp_path).fit.iloc[0] == fit
     write_report(tmp_path, tmp_path / "report", ["per_task"])
     table = (tmp_path / "report" / "offline_fit_metaworld.md").read_text()
-    assert "peg-insert-side: unseen, images shuffled" in table
-    assert "| 0.267 (n=1) | 0.541 (n=1) | 0.245 (n=1) | 0.533 (n=1) | 0.542 (n=1) |" in table
+    assert "| unseen, images shuffled |" in table.splitlines()[0]
+    assert ("| peg-insert-side | DP [ours, cpu_pmask_x3] | 0.267 (n=1) | 0.541 (n=1) | 0.245 (n=1) | 0.533 (n=1) "
+            "| 0.542 (n=1) |") in table
     tex = (tmp_path / "report" / "offline_fit_metaworld.tex").read_text()
     assert "0.267" in tex and "bfseries" not in tex  # and the vision table beside it does bold
     assert "bfseries" in (tmp_path / "report" / "vision_metaworld.tex").read_text()

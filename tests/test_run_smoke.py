@@ -41,7 +41,7 @@ def test_runs_record_vision_reliance_and_layouts(smoke_run):
     assert all(probe.feature_std > 0 for probe in records["dp"].vision)
     report = root / "runs" / "report"
     table = (report / "vision_smoke.md").read_text()
-    assert "| DP (blind: proprioception only) [ours, smoke] | +0.000 (n=1) |" in table
+    assert "| button-press-topdown | DP (blind: proprioception only) [ours, smoke] | +0.000 (n=1) |" in table
     assert (report / "success_by_layout_smoke.png").exists()
 
 
@@ -82,11 +82,12 @@ def test_reliance_by_input_gives_back_the_runs_probe_and_is_a_record_file(smoke_
         assert main(["analyze", "reliance", "--run", str(blind), "--device", "cpu"]) == 0
         blind_rows = json.loads((blind / "reliance_by_input.json").read_text())["rows"]
         assert [row["keys"] for row in blind_rows] == [["proprio"]] and math.isfinite(blind_rows[0]["reliance"])
-        # the report's table of it: one column per task and input, the analysed runs only
+        # the report's table of it: a row per task and method, a column per input, the analysed runs only
         out = root / "inputs_report"
         assert main(["report", "--runs", str(root / "runs"), "--out", str(out), "--table", "per_task"]) == 0
         table = (out / "vision_inputs_smoke.md").read_text()
-        assert "button-press-topdown: depth" in table and "button-press-topdown: proprio" in table
+        assert table.splitlines()[0] == "| task | method | rgb | depth | proprio |"
+        assert "| button-press-topdown | DP (w/ depth) [ours, smoke] |" in table
         assert "| DP [ours, smoke] |" not in table  # not analysed
     finally:  # the module's other tests see the runs as `harness run` left them
         (run / "run.json").write_bytes(record_bytes)
@@ -343,6 +344,7 @@ def test_report_writes_every_table_and_the_latex_compiles(smoke_run, tmp_path):
     assert "CARP (paper)" in carp and "| — |" in carp and "Δ paper" in carp  # no CARP run here: dashes
     assert "DP [ours, smoke]" in carp
     assert r"\input{summary.tex}" in (out / "tables.tex").read_text()
+    assert "| button-press-topdown | DP [ours, smoke] | 0 |" in (out / "runs_smoke.md").read_text()
     if shutil.which("pdflatex") is None or shutil.which("pdftoppm") is None:
         pytest.skip("pdflatex/pdftoppm not installed (scripts/setup.sh installs them)")
     compiled = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=out,

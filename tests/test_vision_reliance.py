@@ -193,7 +193,7 @@ def test_a_report_of_the_blind_control_alone_shows_it_as_a_method(tmp_path, caps
                  "summary,per_task"]) == 0
     summary = (tmp_path / "out" / "summary.md").read_text()
     assert "| DP (blind: proprioception only) [ours, quick] | 40.0 |" in summary, summary
-    assert "| DP (blind: proprioception only) [ours, quick] | +0.000 (n=1) | 40.0 |" in (
+    assert "| button-press-topdown | DP (blind: proprioception only) [ours, quick] | +0.000 (n=1) | 40.0 |" in (
         tmp_path / "out" / "vision_smoke.md").read_text()
     capsys.readouterr()
 

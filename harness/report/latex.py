@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from harness import registry
@@ -14,38 +15,61 @@ from harness.report.markdown import to_markdown
 from harness.report.tables import row_label, row_source, with_paper_delta
 
 
+def _row_keys(index: pd.Index) -> tuple[list, list]:
+    """Each row's group (a task, in a table with a row per (task, method); None otherwise) and its
+    own key (a RowKey, or a task or setting name)."""
+    if isinstance(index, pd.MultiIndex):
+        return list(index.get_level_values(0)), list(index.get_level_values(-1))
+    return [None] * len(index), list(index)
+
+
+def _labelled_index(index: pd.Index) -> pd.Index:
+    groups, keys = _row_keys(index)
+    labels = [row_label(key) for key in keys]
+    if isinstance(index, pd.MultiIndex):
+        return pd.MultiIndex.from_arrays([groups, labels], names=[index.names[0], "method"])
+    return pd.Index(labels, name="method")
+
+
 def styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label: str) -> str:
-    """booktabs LaTeX; the best mean of each column is bold, separately among ours and the paper's."""
-    sources = [row_source(row) for row in cells.index]
-    means = means.reindex(index=cells.index, columns=cells.columns)
-    labels = [row_label(row) for row in cells.index]
-    cells = cells.set_axis(labels, axis=0).rename_axis(index=None)
-    means = means.set_axis(labels, axis=0).rename_axis(index=None)
+    """booktabs LaTeX; the best mean of each column is bold, separately among ours and the paper's
+    (and, in a table with a row per (task, method), within each task)."""
+    groups, keys = _row_keys(cells.index)
+    blocks = [(row_source(key), group) for group, key in zip(groups, keys, strict=True)]
+    means = means.reindex(index=cells.index, columns=cells.columns).to_numpy(dtype=float)
+    cells = cells.set_axis(_labelled_index(cells.index), axis=0)
+    cells = cells.rename_axis(index=[None] * cells.index.nlevels)
 
     def bold_best(_: pd.DataFrame) -> pd.DataFrame:
-        css = pd.DataFrame("", index=cells.index, columns=cells.columns)
-        for source in ("ours", "paper"):
-            block = means[[s == source for s in sources]]
-            for column in block.columns:
-                if block[column].notna().any():
-                    best = block[column].max()
-                    for idx in block.index[block[column] == best]:
-                        css.loc[idx, column] = "font-weight: bold;"
-        return css
+        css = np.full(cells.shape, "", dtype=object)
+        for block in dict.fromkeys(blocks):
+            rows = [i for i, of in enumerate(blocks) if of == block]
+            for column in range(cells.shape[1]):
+                values = means[rows, column]
+                if not np.isnan(values).all():
+                    for row, value in zip(rows, values, strict=True):
+                        if value == np.nanmax(values):
+                            css[row, column] = "font-weight: bold;"
+        return pd.DataFrame(css, index=cells.index, columns=cells.columns)
 
     styler = cells.style.apply(bold_best, axis=None).format(escape="latex")
     styler = styler.format_index(escape="latex", axis=0).format_index(escape="latex", axis=1)
+    grouped = cells.index.nlevels > 1
     latex = styler.to_latex(hrules=True, convert_css=True, caption=caption, label=label, position="ht",
-                            column_format="l" + "c" * len(cells.columns))
-    if len(cells.columns) > 6:  # wide tables shrink to the line width instead of running off the page
+                            column_format="l" * cells.index.nlevels + "c" * len(cells.columns),
+                            sparse_index=False)  # the task on every row: no multirow package needed
+    # Wide tables shrink to the line width instead of running off the page; a row per (task, method)
+    # spends two columns on long labels.
+    if len(cells.columns) > (3 if grouped else 6):
         latex = latex.replace("\\begin{tabular}", "\\resizebox{\\linewidth}{!}{\\begin{tabular}").replace(
             "\\end{tabular}", "\\end{tabular}}")
     return latex.replace("±", r"$\pm$").replace("—", "---").replace("Δ", r"$\Delta$").replace("†", r"\dag{}")
 
 
 def labelled(table: pd.DataFrame) -> pd.DataFrame:
-    """The table with its rows' labels as a `method` column (Markdown, CSV, console)."""
-    return table.set_axis([row_label(row) for row in table.index], axis=0).rename_axis("method").reset_index()
+    """The table with its rows' labels as a `method` column (Markdown, CSV, console); a table with a
+    row per (task, method) has its task as the column before."""
+    return table.set_axis(_labelled_index(table.index), axis=0).reset_index()
 
 
 def console_view(cells: pd.DataFrame, means: pd.DataFrame) -> pd.DataFrame:

@@ -9,6 +9,7 @@ policy's reliance is clearly above 0.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -35,35 +36,38 @@ def _mean_cell(values: pd.Series, digits: int, sign: str = "+") -> tuple[str, fl
     return f"{values.mean():{sign}.{digits}f}{spread} (n={len(values)})", float(values.mean())
 
 
-def _method_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: our methods in the tables' order; `cells_of(task, its runs)` gives a method's
-    {column: (text, mean)} on one task. The cells' texts, and their means for the bold marks."""
-    cells, means = {}, {}
-    for (policy, budget, note), group in df.groupby(["policy", "budget", "note"], sort=False):
-        key = method_key(policy, budget, note)
-        cells[key], means[key] = {}, {}
-        for task in dict.fromkeys(group.task):
-            for column, (text, mean) in cells_of(task, group[group.task == task]).items():
-                cells[key][column], means[key][column] = text, mean
-    rows = ordered(cells)
-    cells_frame = pd.DataFrame.from_dict({k: cells[k] for k in rows}, orient="index").reindex(columns=columns)
-    means_frame = pd.DataFrame.from_dict({k: means[k] for k in rows}, orient="index").reindex(columns=columns)
+def _task_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: (task, method) pairs, the tasks in the runs' order and within each our methods in the
+    tables' order; columns: the measures (a few per task, so a row per task keeps the table narrow
+    where a column per task and measure did not). `cells_of(the method's runs on the task)` gives
+    {column: (text, mean)}. The cells' texts, and their means for the bold marks (best per task)."""
+    rows, cells, means = [], [], []
+    for task in dict.fromkeys(df.task):
+        of_task = df[df.task == task]
+        by_method = {method_key(*key): cells_of(group)
+                     for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
+        for key in ordered(k for k, row in by_method.items() if row):
+            rows.append((task, key))
+            cells.append({column: text for column, (text, _) in by_method[key].items()})
+            means.append({column: mean for column, (_, mean) in by_method[key].items()})
+    index = pd.MultiIndex.from_arrays([[task for task, _ in rows], [key for _, key in rows]], names=["task", "method"])
+    cells_frame = pd.DataFrame(cells, index=index, columns=columns)
+    means_frame = pd.DataFrame(means, index=index, columns=columns, dtype=float)
     return cells_frame.fillna("—"), means_frame
 
 
 def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: our methods; per task, the final vision reliance (mean ± std over seeds) beside the
-    success it goes with; only runs that measured reliance."""
+    """Rows: (task, method); the final vision reliance (mean ± std over seeds) beside the success it
+    goes with; only runs that measured reliance."""
     df = runs[(runs.suite == suite)].assign(reliance=lambda d: d.vision.map(final_reliance)).dropna(
         subset=["reliance"])
-    columns = [f"{task}: {what}" for task in dict.fromkeys(df.task) for what in ("reliance", "success (%)")]
 
-    def cells_of(task: str, runs_of_task: pd.DataFrame) -> dict:
+    def cells_of(runs_of_task: pd.DataFrame) -> dict:
         success = runs_of_task.success
-        return {f"{task}: reliance": _mean_cell(runs_of_task.reliance, 3),
-                f"{task}: success (%)": (f"{success.mean():.1f}", float(success.mean()))}
+        return {"reliance": _mean_cell(runs_of_task.reliance, 3),
+                "success (%)": (f"{success.mean():.1f}", float(success.mean()))}
 
-    return _method_table(df, columns, method_key, cells_of)
+    return _task_table(df, ["reliance", "success (%)"], method_key, cells_of)
 
 
 # The order of the inputs' columns; a policy's key is placed by its first prefix here (DP3's
@@ -76,48 +80,77 @@ def _input_rank(key: str) -> tuple[int, str]:
 
 
 def input_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: our methods; per task and input, the final weights' reliance with that input alone
-    shuffled (`harness analyze reliance`), mean ± std over seeds; only runs that were analysed."""
+    """Rows: (task, method); per input, the final weights' reliance with that input alone shuffled
+    (`harness analyze reliance`), mean ± std over seeds; only runs that were analysed."""
     df = runs[(runs.suite == suite) & runs.inputs.notna()]
     keys = sorted({row.keys[0] for i in df.inputs for row in i.rows if len(row.keys) == 1}, key=_input_rank)
-    columns = [f"{task}: {key}" for task in dict.fromkeys(df.task) for key in keys]
 
-    def cells_of(task: str, runs_of_task: pd.DataFrame) -> dict:
+    def cells_of(runs_of_task: pd.DataFrame) -> dict:
         cells = {}
         for key in keys:
             values = pd.Series([i.reliance_on(key) for i in runs_of_task.inputs], dtype=float).dropna()
             if not values.empty:
-                cells[f"{task}: {key}"] = _mean_cell(values, 2)
+                cells[key] = _mean_cell(values, 2)
         return cells
 
-    return _method_table(df, columns, method_key, cells_of)
+    return _task_table(df, keys, method_key, cells_of)
 
 
-# The offline fit's columns per task: ActionFit field, column name.
+# The offline fit's columns: ActionFit field, column name.
 FIT_COLUMNS = (("training_policy", "training"), ("training_mean_action", "mean action (training)"),
                ("held_out_policy", "unseen"), ("held_out_shuffled", "unseen, images shuffled"),
                ("held_out_mean_action", "mean action (unseen)"))
 
 
 def fit_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: our methods; per task, the final weights' executed-action error on training demos and a
+    """Rows: (task, method); the final weights' executed-action error on training demos and a
     constant mean action's there, then on unseen layouts, on unseen layouts with the images shuffled,
     and the mean action's there (`harness analyze fit`), mean ± std over the seeds analysed. No cell is marked best (the
     means returned are empty): the shuffled column's larger error is the policy reading its images,
     not a worse fit, and the mean action's is a reference."""
     df = runs[(runs.suite == suite) & runs.fit.notna()]
-    columns = [f"{task}: {name}" for task in dict.fromkeys(df.task) for _, name in FIT_COLUMNS]
 
-    def cells_of(task: str, runs_of_task: pd.DataFrame) -> dict:
+    def cells_of(runs_of_task: pd.DataFrame) -> dict:
         cells = {}
         for field_name, name in FIT_COLUMNS:
             values = pd.Series([getattr(fit, field_name) for fit in runs_of_task.fit], dtype=float).dropna()
             if not values.empty:
-                cells[f"{task}: {name}"] = _mean_cell(values, 3, sign="")
+                cells[name] = _mean_cell(values, 3, sign="")
         return cells
 
-    cells, means = _method_table(df, columns, method_key, cells_of)
+    cells, means = _task_table(df, [name for _, name in FIT_COLUMNS], method_key, cells_of)
     return cells, pd.DataFrame(index=means.index, columns=means.columns, dtype=float)
+
+
+RUNS_NOTE = ("\nOne row per finished run (the report's rows average these over seeds): its top-k success, its "
+             "trained evaluations, its final vision reliance (— without a probe), its offline fit's executed-action "
+             "error on training / unseen demos (`harness analyze fit`; — where not measured), its wall and CPU "
+             "minutes over every session, as in cost_<suite>.md (— where its record cannot tell), the commit it "
+             "trained at, and its folder under the runs root.\n")
+
+
+def run_table(runs: pd.DataFrame, suite: str, method_key, runs_root: Path) -> pd.DataFrame:
+    """Every finished run of `suite`, a row each: task, method, seed, then what it scored, read, fit
+    and cost, and where its record is; tasks in the runs' order, methods in the tables' order."""
+    df = runs[runs.suite == suite]
+    rows = []
+    for task in dict.fromkeys(df.task):
+        of_task = df[df.task == task]
+        by_method = {method_key(*key): group
+                     for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
+        for key in ordered(by_method):
+            for run in by_method[key].sort_values("seed").itertuples():
+                reliance, fit = final_reliance(run.vision), run.fit
+                rows.append({
+                    "task": task, "method": key.label(), "seed": run.seed, "success (%)": f"{run.success:.1f}",
+                    "evaluations": sum(e.epoch > 0 for e in run.evaluations),
+                    "reliance": "—" if np.isnan(reliance) else f"{reliance:+.3f}",
+                    "offline fit: training / unseen": "—" if fit is None
+                    else f"{fit.training_policy:.3f} / {fit.held_out_policy:.3f}",
+                    "wall (min)": "—" if np.isnan(run.wall_seconds) else f"{run.wall_seconds / 60:.1f}",
+                    "CPU (min)": "—" if np.isnan(run.cpu_seconds) else f"{run.cpu_seconds / 60:.1f}",
+                    "code": run.code_sha, "run": Path(os.path.relpath(run.path, runs_root)).as_posix()})
+    return pd.DataFrame(rows)
 
 
 def draw_reliance(ax, group: pd.DataFrame, style: dict, label: str) -> None:

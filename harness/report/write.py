@@ -9,6 +9,8 @@ Writes into --out:
   tables.tex, tables.md        a standalone LaTeX document inputting every table written; all Markdown
   learning_curves_<suite>.png  success vs epoch, mean ± std over seeds, per task and policy
   cost_<suite>.md              (with per_task) each row's runs and their wall and CPU hours
+  runs_<suite>.md              (with per_task) every finished run, a line each: success, reliance, fit,
+                               cost, commit and folder
   intervals_<suite>.{tex,md}, probability_of_improvement_<suite>.png   (--ci) rliable's intervals
   vision_comparison_<suite>.md (--ci) each pair of rows compared where both use vision, with a verdict
 Success is in percent; per seed it is the top-k metric of Section 4.1.1 (see harness.evaluate.metrics).
@@ -69,7 +71,7 @@ NOTES = ("rows marked (paper) are the paper's numbers; a row marked (older code 
 VISION_TABLES = (
     ("vision", lambda runs: runs.vision.map(bool), vision.vision_table,
      "Vision reliance (not a paper table): the final weights' relative rise of the held-out loss when the visual "
-     "input is shuffled across windows (harness.evaluate.vision; ~0: the policy acts from proprioception alone), "
+     "input is shuffled across windows (harness.evaluate.vision; about 0: the policy acts from proprioception alone), "
      "mean $\\pm$ std over seeds, beside the runs' mean success. "),
     ("vision_inputs", lambda runs: runs.inputs.notna(), vision.input_table,
      "Reliance by input (not a paper table): the final weights' relative rise of the held-out loss with one input "
@@ -78,7 +80,7 @@ VISION_TABLES = (
     ("offline_fit", lambda runs: runs.fit.notna(), vision.fit_table,
      "Offline fit (not a paper table): the final weights' executed actions' mean absolute error against the "
      "demonstrator's (environment units, lower is better; `harness analyze fit`, its --seed and --device in each "
-     "run's offline_fit.json) on windows of the training demos and a constant training-mean action's there, then "
+     "run's offline\\_fit.json) on windows of the training demos and a constant training-mean action's there, then "
      "on held-out demos (unseen layouts), on those with every visual input from another window, and the mean "
      "action's on them, mean $\\pm$ std over the seeds analysed. "),
 )
@@ -139,6 +141,10 @@ def write_report(runs_root: Path, out: Path, table_names: list[str] | None = Non
             # Not a paper table: what the runs behind it cost (Markdown only).
             write_text_atomic(out / f"cost_{suite}.md", to_markdown(labelled(cost_table(runs, suite))) + COST_NOTE)
             written.append(out / f"cost_{suite}.md")
+            # Not a paper table: every run behind the rows, a line each (Markdown only).
+            write_text_atomic(out / f"runs_{suite}.md",
+                              to_markdown(vision.run_table(runs, suite, method_key, runs_root)) + vision.RUNS_NOTE)
+            written.append(out / f"runs_{suite}.md")
     if ci:
         for suite in suites:
             written += _write_intervals(writer, runs, suite, out, f"{per_seed}; {NOTES}", older_code)
