@@ -198,6 +198,23 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
         assert lines[0] == head, (name, lines[0])
         tasks = [line.split(" | ")[0].removeprefix("| ") for line in lines[2:]]
         assert tasks == sorted(tasks, key=tasks.index) and {"peg-insert-side", "shelf-place"} <= set(tasks)
+    # reliance at each evaluation epoch: when each method began to read its images
+    curve = (tmp_path / "reliance_by_epoch_metaworld.md").read_text()
+    assert curve.startswith("| task | method | seeds | steps per epoch | epoch 0 | epoch 15 |")
+    assert "| peg-insert-side | DP3 [ours, cpu_pmask_x3] | 1 | 51 | +0.00 | +3.44 | +6.32 |" in curve
+    assert ("| peg-insert-side | DP (blind: proprioception only) [ours, cpu_pmask_x3] | 3 | 51 |"
+            + " +0.00 ± 0.00 |" * 11) in curve
+    # a seed probed at fewer epochs (cut off, or another schedule) is counted where it was
+    from harness.report.load import load_runs
+    from harness.report.tables import method_key
+    from harness.report.vision import reliance_by_epoch_table
+
+    runs = load_runs(study)
+    blind = runs[(runs.task == "peg-insert-side") & (runs.policy == "dp-blind")].index
+    runs.at[blind[0], "vision"] = [p for p in runs.at[blind[0], "vision"] if p.epoch <= 30]
+    cells, means = reliance_by_epoch_table(runs, "metaworld", method_key)
+    row = cells.loc[("peg-insert-side", method_key("dp-blind", "cpu_pmask_x3"))]
+    assert list(row[["epoch 30", "epoch 45"]]) == ["+0.00 ± 0.00", "+0.00 ± 0.00 (n=2)"] and means.isna().all().all()
     # every run behind those rows, a line each, with its folder
     runs = (tmp_path / "runs_metaworld.md").read_text().split("\n\n")[0].splitlines()[2:]
     assert len(runs) == len(list(study.glob("metaworld/*/*/*/seed_*/run.json")))

@@ -70,6 +70,35 @@ def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFra
     return _task_table(df, ["reliance", "success (%)"], method_key, cells_of)
 
 
+def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Rows: (task, method); its seeds and training steps per epoch, then per evaluation epoch (the
+    epochs at which some run was both evaluated and probed, as the learning curves are) the reliance
+    then, mean ± std over seeds ((n=N) where fewer seeds reached it): when each method began to read its
+    images. No cell is marked best (a higher reliance is not a better policy)."""
+    df = runs[(runs.suite == suite) & runs.vision.map(bool)]
+    probed = [{probe.epoch: probe for probe in vision} for vision in df.vision]
+    evaluated = [{e.epoch for e in evaluations} for evaluations in df.evaluations]
+    epochs = sorted(set().union(*(set(p) & e for p, e in zip(probed, evaluated, strict=True))))
+    df = df.assign(probed=probed)
+
+    def cells_of(runs_of_task: pd.DataFrame) -> dict:
+        seeds = len(runs_of_task)
+        per_epoch = {probe.step // probe.epoch for p in runs_of_task.probed for probe in p.values() if probe.epoch}
+        cells = {"seeds": (str(seeds), np.nan),
+                 "steps per epoch": (" / ".join(str(n) for n in sorted(per_epoch)) or "—", np.nan)}
+        for epoch in epochs:
+            values = pd.Series([p[epoch].reliance for p in runs_of_task.probed if epoch in p], dtype=float)
+            if not values.empty:
+                spread = f" ± {values.std(ddof=0):.2f}" if len(values) > 1 else ""
+                fewer = f" (n={len(values)})" if len(values) < seeds else ""
+                cells[f"epoch {epoch}"] = (f"{values.mean():+.2f}{spread}{fewer}", float(values.mean()))
+        return cells
+
+    columns = ["seeds", "steps per epoch", *(f"epoch {epoch}" for epoch in epochs)]
+    cells, means = _task_table(df, columns, method_key, cells_of)
+    return cells, pd.DataFrame(index=means.index, columns=means.columns, dtype=float)
+
+
 # The order of the inputs' columns; a policy's key is placed by its first prefix here (DP3's
 # point_cloud_ideal or point_cloud_no_ideal by point_cloud).
 INPUT_ORDER = ("rgb", "depth", "point_cloud", "proprio")

@@ -73,6 +73,10 @@ VISION_TABLES = (
      "Vision reliance (not a paper table): the final weights' relative rise of the held-out loss when the visual "
      "input is shuffled across windows (harness.evaluate.vision; about 0: the policy acts from proprioception alone), "
      "mean $\\pm$ std over seeds, beside the runs' mean success. "),
+    ("reliance_by_epoch", lambda runs: runs.vision.map(bool), vision.reliance_by_epoch_table,
+     "Vision reliance during training (not a paper table): at each evaluation epoch, the reliance of the weights "
+     "evaluated then (the same probe as above, on the same held-out windows), mean $\\pm$ std over seeds; the "
+     "learning curves' reliance panels draw it. "),
     ("vision_inputs", lambda runs: runs.inputs.notna(), vision.input_table,
      "Reliance by input (not a paper table): the final weights' relative rise of the held-out loss with one input "
      "alone shuffled across windows, the others kept (`harness analyze reliance`; its visual inputs together give "
