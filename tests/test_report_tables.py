@@ -287,23 +287,82 @@ def test_the_offline_fit_table_holds_only_fits_of_the_records_weights(tmp_path, 
     relative = Path("metaworld/peg-insert-side/dp/cpu_pmask_x3/seed_0")
     run = RunDir(tmp_path / relative)
     shutil.copytree(study / relative, run.path)
+    beside = Path("metaworld/peg-insert-side/dp_depth/cpu_pmask_x3/seed_0")  # with its committed fit
+    shutil.copytree(study / beside, tmp_path / beside)
     record = run.record()
     fit = ActionFit(record.finished, record.dataset.content_hash, record.vision_dataset.content_hash, 256, 256, 0,
                     0.267, 0.541, 0.245, 0.533, 0.542, "c0ffee", "cpu")
     run.offline_fit.write_text(json.dumps(fit.to_json()))
-    assert load_runs(tmp_path).fit.iloc[0] == fit
+
+    def dp_fit():
+        runs = load_runs(tmp_path)
+        return runs[runs.policy == "dp"].fit.iloc[0]
+
+    assert dp_fit() == fit
     write_report(tmp_path, tmp_path / "report", ["per_task"])
     table = (tmp_path / "report" / "offline_fit_metaworld.md").read_text()
     assert "| unseen, images shuffled |" in table.splitlines()[0]
     assert ("| peg-insert-side | DP [ours, cpu_pmask_x3] | 0.267 (n=1) | 0.541 (n=1) | 0.245 (n=1) | 0.533 (n=1) "
             "| 0.542 (n=1) |") in table
+    assert "| peg-insert-side | DP (w/ depth) [ours, cpu_pmask_x3] | 0.275 (n=1) |" in table
     tex = (tmp_path / "report" / "offline_fit_metaworld.tex").read_text()
-    assert "0.267" in tex and "bfseries" not in tex  # and the vision table beside it does bold
+    assert "0.267" in tex and "bfseries" not in tex  # and the vision table beside it, of the same two rows, does bold
     assert "bfseries" in (tmp_path / "report" / "vision_metaworld.tex").read_text()
     run.offline_fit.write_text(json.dumps({**fit.to_json(), "record_finished": "2020-01-01T00:00:00"}))
     capsys.readouterr()
-    assert load_runs(tmp_path).fit.iloc[0] is None
+    assert dp_fit() is None
     assert "offline fit left out" in capsys.readouterr().out
     run.offline_fit.write_text("{")
-    assert load_runs(tmp_path).fit.iloc[0] is None
+    assert dp_fit() is None
     assert "cannot be read" in capsys.readouterr().out
+
+
+def test_a_table_of_task_and_method_rows_bolds_the_best_within_each_task_and_source():
+    """Bold marks the best of two or more numbers in a (source, task) block: a tie bolds both, a row
+    alone on its task or in its source is not "best", a column with no number has no mark; the task
+    is written on every row."""
+    from harness.report.latex import labelled, styled_latex
+
+    dp, h3dp, paper = tables.method_key("dp", "cpu"), tables.method_key("h3dp", "cpu"), tables.RowKey("DP", "paper")
+    index = pd.MultiIndex.from_tuples([("push", h3dp), ("push", dp), ("push", paper), ("soccer", dp)],
+                                      names=["task", "method"])
+    means = pd.DataFrame({"reliance": [2.0, 2.0, 9.0, 5.0], "fit": [np.nan] * 4}, index=index)
+    cells = means.map(lambda v: "—" if np.isnan(v) else f"{v:.1f}")
+    latex = styled_latex(cells, means, "caption", "tab:x")
+    assert "push & H3DP [ours, cpu] & \\bfseries 2.0 & — \\\\" in latex.replace("---", "—")
+    assert "push & DP [ours, cpu] & \\bfseries 2.0 &" in latex
+    assert "push & DP (paper) & 9.0 &" in latex and "soccer & DP [ours, cpu] & 5.0 &" in latex
+    assert latex.count("bfseries") == 2 and "{llcc}" in latex
+    assert list(labelled(cells).columns) == ["task", "method", "reliance", "fit"]
+    with pytest.raises(ValueError, match="3 levels"):
+        styled_latex(cells.set_index(pd.Index(["a"] * 4), append=True), means, "caption", "tab:x")
+
+
+def test_the_run_list_says_dash_for_what_a_run_did_not_measure():
+    """`runs_<suite>.md` has a line per run, seeds in order within a method, and "—" where a run has
+    no probe, no offline fit, a fit without held-out windows (trained without the probe) or no cost."""
+    from pathlib import Path
+
+    from harness.report.vision import run_table
+    from harness.runs import ActionFit, VisionReliance
+
+    probed = ActionFit("2026-12-24T08:00:00", "ab", "cd", 256, 256, 0, 0.2, 0.5, 0.25, 0.5, 0.5, "c0ffee", "cpu")
+    unprobed = dataclasses.replace(probed, vision_dataset_hash=None, held_out_windows=None, held_out_policy=None,
+                                   held_out_shuffled=None, held_out_mean_action=None)
+    probe = VisionReliance(epoch=10, step=100, reliance=1.5, reliance_std=0.1, loss_true=0.1, loss_shuffled=0.25,
+                           windows=8)
+    base = {"suite": "metaworld", "task": "push", "policy": "dp", "budget": "cpu", "note": "", "success": 12.0,
+            "evaluations": [SimpleNamespace(epoch=0), SimpleNamespace(epoch=10)], "code_sha": "4a1a45d"}
+    runs = pd.DataFrame([
+        {**base, "seed": 1, "vision": [], "fit": unprobed, "wall_seconds": np.nan, "cpu_seconds": np.nan,
+         "path": "/r/metaworld/push/dp/cpu/seed_1"},
+        {**base, "seed": 0, "vision": [probe], "fit": probed, "wall_seconds": 600.0, "cpu_seconds": 540.0,
+         "path": "/r/metaworld/push/dp/cpu/seed_0"},
+        {**base, "seed": 0, "policy": "dp-blind", "vision": [], "fit": None, "wall_seconds": 60.0,
+         "cpu_seconds": 60.0, "path": "/r/metaworld/push/dp-blind/cpu/seed_0"}])
+    table = run_table(runs, "metaworld", tables.method_key, Path("/r"))
+    assert list(table.seed) == [0, 1, 0] and table.method.iloc[2].startswith("DP (blind")
+    assert list(table.iloc[0, 4:]) == [1, "+1.500", "0.200 / 0.250", "10.0", "9.0", "4a1a45d",
+                                       "metaworld/push/dp/cpu/seed_0"]
+    assert list(table.iloc[1, 5:9]) == ["—", "0.200 / —", "—", "—"]
+    assert table.iloc[2]["offline fit: training / unseen"] == "—"

@@ -19,7 +19,9 @@ def _row_keys(index: pd.Index) -> tuple[list, list]:
     """Each row's group (a task, in a table with a row per (task, method); None otherwise) and its
     own key (a RowKey, or a task or setting name)."""
     if isinstance(index, pd.MultiIndex):
-        return list(index.get_level_values(0)), list(index.get_level_values(-1))
+        if index.nlevels != 2:
+            raise ValueError(f"a table's rows are a key or (group, key) pairs, not {index.nlevels} levels")
+        return list(index.get_level_values(0)), list(index.get_level_values(1))
     return [None] * len(index), list(index)
 
 
@@ -27,13 +29,14 @@ def _labelled_index(index: pd.Index) -> pd.Index:
     groups, keys = _row_keys(index)
     labels = [row_label(key) for key in keys]
     if isinstance(index, pd.MultiIndex):
-        return pd.MultiIndex.from_arrays([groups, labels], names=[index.names[0], "method"])
+        return pd.MultiIndex.from_arrays([groups, labels], names=[index.names[0], index.names[1] or "method"])
     return pd.Index(labels, name="method")
 
 
 def styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label: str) -> str:
     """booktabs LaTeX; the best mean of each column is bold, separately among ours and the paper's
-    (and, in a table with a row per (task, method), within each task)."""
+    (and, in a table with a row per (task, method), within each task), where two or more rows of the
+    block have a number (a row alone is not "best")."""
     groups, keys = _row_keys(cells.index)
     blocks = [(row_source(key), group) for group, key in zip(groups, keys, strict=True)]
     means = means.reindex(index=cells.index, columns=cells.columns).to_numpy(dtype=float)
@@ -46,9 +49,10 @@ def styled_latex(cells: pd.DataFrame, means: pd.DataFrame, caption: str, label: 
             rows = [i for i, of in enumerate(blocks) if of == block]
             for column in range(cells.shape[1]):
                 values = means[rows, column]
-                if not np.isnan(values).all():
+                if (~np.isnan(values)).sum() >= 2:
+                    best = np.nanmax(values)
                     for row, value in zip(rows, values, strict=True):
-                        if value == np.nanmax(values):
+                        if value == best:
                             css[row, column] = "font-weight: bold;"
         return pd.DataFrame(css, index=cells.index, columns=cells.columns)
 

@@ -36,6 +36,12 @@ def _mean_cell(values: pd.Series, digits: int, sign: str = "+") -> tuple[str, fl
     return f"{values.mean():{sign}.{digits}f}{spread} (n={len(values)})", float(values.mean())
 
 
+def methods_on_task(of_task: pd.DataFrame, method_key) -> list[tuple]:
+    """One task's runs by method: (RowKey, its runs), in the tables' order."""
+    groups = {method_key(*key): group for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
+    return [(key, groups[key]) for key in ordered(groups)]
+
+
 def _task_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rows: (task, method) pairs, the tasks in the runs' order and within each our methods in the
     tables' order; columns: the measures (a few per task, so a row per task keeps the table narrow
@@ -43,13 +49,12 @@ def _task_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> t
     {column: (text, mean)}. The cells' texts, and their means for the bold marks (best per task)."""
     rows, cells, means = [], [], []
     for task in dict.fromkeys(df.task):
-        of_task = df[df.task == task]
-        by_method = {method_key(*key): cells_of(group)
-                     for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
-        for key in ordered(k for k, row in by_method.items() if row):
-            rows.append((task, key))
-            cells.append({column: text for column, (text, _) in by_method[key].items()})
-            means.append({column: mean for column, (_, mean) in by_method[key].items()})
+        for key, group in methods_on_task(df[df.task == task], method_key):
+            row = cells_of(group)
+            if row:
+                rows.append((task, key))
+                cells.append({column: text for column, (text, _) in row.items()})
+                means.append({column: mean for column, (_, mean) in row.items()})
     index = pd.MultiIndex.from_arrays([[task for task, _ in rows], [key for _, key in rows]], names=["task", "method"])
     cells_frame = pd.DataFrame(cells, index=index, columns=columns)
     means_frame = pd.DataFrame(means, index=index, columns=columns, dtype=float)
@@ -71,10 +76,11 @@ def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFra
 
 
 def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Rows: (task, method); its seeds and training steps per epoch, then per evaluation epoch (the
-    epochs at which some run was both evaluated and probed, as the learning curves are) the reliance
-    then, mean ± std over seeds ((n=N) where fewer seeds reached it): when each method began to read its
-    images. No cell is marked best (a higher reliance is not a better policy)."""
+    """Rows: (task, method); its seeds (runs, one a seed) and training steps per epoch, then per
+    evaluation epoch (the epochs at which some run of the suite was both evaluated and probed) the
+    reliance of every run probed then, mean ± std over them ((n=N) where fewer than its seeds were):
+    when each method began to read its images. A mean that rounds to 0 is +0.00 (a probe's -0.0004 is
+    noise, not a sign). No cell is marked best (a higher reliance is not a better policy)."""
     df = runs[(runs.suite == suite) & runs.vision.map(bool)]
     probed = [{probe.epoch: probe for probe in vision} for vision in df.vision]
     evaluated = [{e.epoch for e in evaluations} for evaluations in df.evaluations]
@@ -91,7 +97,8 @@ def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple
             if not values.empty:
                 spread = f" ± {values.std(ddof=0):.2f}" if len(values) > 1 else ""
                 fewer = f" (n={len(values)})" if len(values) < seeds else ""
-                cells[f"epoch {epoch}"] = (f"{values.mean():+.2f}{spread}{fewer}", float(values.mean()))
+                mean = round(values.mean(), 2) + 0.0  # + 0.0: -0.0 prints as +0.00
+                cells[f"epoch {epoch}"] = (f"{mean:+.2f}{spread}{fewer}", float(values.mean()))
         return cells
 
     columns = ["seeds", "steps per epoch", *(f"epoch {epoch}" for epoch in epochs)]
@@ -164,22 +171,25 @@ def run_table(runs: pd.DataFrame, suite: str, method_key, runs_root: Path) -> pd
     df = runs[runs.suite == suite]
     rows = []
     for task in dict.fromkeys(df.task):
-        of_task = df[df.task == task]
-        by_method = {method_key(*key): group
-                     for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
-        for key in ordered(by_method):
-            for run in by_method[key].sort_values("seed").itertuples():
-                reliance, fit = final_reliance(run.vision), run.fit
+        for key, group in methods_on_task(df[df.task == task], method_key):
+            for run in group.sort_values("seed").itertuples():
+                fit = run.fit
                 rows.append({
                     "task": task, "method": key.label(), "seed": run.seed, "success (%)": f"{run.success:.1f}",
                     "evaluations": sum(e.epoch > 0 for e in run.evaluations),
-                    "reliance": "—" if np.isnan(reliance) else f"{reliance:+.3f}",
+                    "reliance": _number(final_reliance(run.vision), "+.3f"),
+                    # a run trained without the probe has no held-out windows, so no unseen error
                     "offline fit: training / unseen": "—" if fit is None
-                    else f"{fit.training_policy:.3f} / {fit.held_out_policy:.3f}",
-                    "wall (min)": "—" if np.isnan(run.wall_seconds) else f"{run.wall_seconds / 60:.1f}",
-                    "CPU (min)": "—" if np.isnan(run.cpu_seconds) else f"{run.cpu_seconds / 60:.1f}",
+                    else f"{_number(fit.training_policy, '.3f')} / {_number(fit.held_out_policy, '.3f')}",
+                    "wall (min)": _number(run.wall_seconds / 60, ".1f"),
+                    "CPU (min)": _number(run.cpu_seconds / 60, ".1f"),
                     "code": run.code_sha, "run": Path(os.path.relpath(run.path, runs_root)).as_posix()})
     return pd.DataFrame(rows)
+
+
+def _number(value: float | None, spec: str) -> str:
+    """A cell of `value` in `spec`; "—" for None or NaN."""
+    return "—" if value is None or np.isnan(value) else format(value, spec)
 
 
 def draw_reliance(ax, group: pd.DataFrame, style: dict, label: str) -> None:
@@ -223,12 +233,11 @@ def success_by_layout(runs: pd.DataFrame, suite: str, out: Path, method_key, sty
     tasks = list(dict.fromkeys(df.task))
     fig, panels = task_grid(len(tasks), 1, (5.0, 3.6))
     for ax, task in zip(panels, tasks, strict=False):
-        of_task = df[df.task == task]
-        points = {method_key(*key): pd.concat([layout_success(row.path, row.layouts) for row in group.itertuples()])
-                  for key, group in of_task.groupby(["policy", "budget", "note"], sort=False)}
+        points = {key: pd.concat([layout_success(row.path, row.layouts) for row in group.itertuples()])
+                  for key, group in methods_on_task(df[df.task == task], method_key)}
         distances = pd.concat(points.values()).distance_cm
         edges = np.unique(np.quantile(distances, np.linspace(0, 1, LAYOUT_BINS + 1)))
-        for key in ordered(points):
+        for key in points:
             label = key.label()
             frame = points[key]
             style = styles.get(label, {"color": "grey", "marker": "o", "ls": "-"})

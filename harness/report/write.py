@@ -75,7 +75,8 @@ VISION_TABLES = (
      "mean $\\pm$ std over seeds, beside the runs' mean success. "),
     ("reliance_by_epoch", lambda runs: runs.vision.map(bool), vision.reliance_by_epoch_table,
      "Vision reliance during training (not a paper table): at each evaluation epoch, the reliance of the weights "
-     "evaluated then (the same probe as above, on the same held-out windows), mean $\\pm$ std over seeds; the "
+     "evaluated then (the same probe as above, on the same held-out windows), mean $\\pm$ std over the seeds probed "
+     "then, (n=N) where fewer than the row's seeds were; steps per epoch turns an epoch into training steps; the "
      "learning curves' reliance panels draw it. "),
     ("vision_inputs", lambda runs: runs.inputs.notna(), vision.input_table,
      "Reliance by input (not a paper table): the final weights' relative rise of the held-out loss with one input "
