@@ -8,6 +8,8 @@
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
 #     diagnostic of coarse-to-fine inference (eval_20_hierarchical_action-false.json), and measures
 #     their offline fit so too (offline_fit_hierarchical_action-false.json),
+#   - gives an H3DP (Eq. 5) run's per-stage denoising error with its own f̂_k against f̂_K
+#     (scripts/stage_condition_error.py, to stage_condition_error.txt in the run's folder),
 #   - splits an image run's vision reliance by input (`harness analyze reliance`), and
 #   - measures every run's executed-action error on its training and held-out demos (`harness analyze fit`),
 # each once. Training runs at the study's one code version (STUDY_COMMIT, from its own worktree); the
@@ -109,6 +111,11 @@ while read -r task policy seed; do
       --run "$run" --episodes 20 --workers 1 --option "$policy.hierarchical_action=false"
     once "$run" "$run/offline_fit_hierarchical_action-false.json" "$log" "$diag" "$python" -m harness.cli analyze \
       fit --run "$run" --option "$policy.hierarchical_action=false"
+  fi
+  if [[ $policy == h3dp ]]; then  # Eq. 5's runs (the stage variant's ratio is 1 by construction)
+    once "$run" "$run/stage_condition_error.txt" "$log" "$diag" bash -c 'out=$1/stage_condition_error.txt
+      { echo "# python scripts/stage_condition_error.py $1, at $(git rev-parse --short HEAD)"
+        "$0" scripts/stage_condition_error.py "$1"; } > "$out.tmp" && mv "$out.tmp" "$out"' "$python" "$run"
   fi
   if [[ $policy != dp-blind ]]; then
     once "$run" "$run/reliance_by_input.json" "$log" "$diag" "$python" -m harness.cli analyze reliance --run "$run"
