@@ -189,7 +189,7 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
     for name in ("success_by_layout_metaworld.png", "learning_curves_metaworld.png"):
         height, width = imread(tmp_path / name).shape[:2]
         assert width / height < 2.5, (name, width, height)
-    heads = {"vision": "| task | method | reliance | success (%) |",
+    heads = {"vision": "| task | method | reliance | success (%) | by stage (1 = coarsest) |",
              "vision_inputs": "| task | method | rgb | depth | point_cloud_ideal | proprio |",
              "offline_fit": "| task | method | training | mean action (training) | unseen | unseen, images shuffled "
                             "| mean action (unseen) |"}
@@ -220,7 +220,13 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
     assert len(runs) == len(list(study.glob("metaworld/*/*/*/seed_*/run.json")))
     assert ("| peg-insert-side | DP3 [ours, cpu_pmask_x3] | 0 | 88.0 | 10 | +8.259 | 0.039 / 0.082 | — | 136.5 "
             "| 4a1a45d | metaworld/peg-insert-side/dp3/cpu_pmask_x3/seed_0 |") in runs
-    blind = "| peg-insert-side | DP (blind: proprioception only) [ours, cpu_pmask_x3] | +0.000 ± 0.000 (n=3) |"
+    blind = ("| peg-insert-side | DP (blind: proprioception only) [ours, cpu_pmask_x3] | +0.000 ± 0.000 (n=3) | 0.3 "
+             "| — |")
+    # H3DP's stages: under Eq. 5 its coarsest stage reads nothing, trained per stage every stage reads
+    stages = {line.split(" | ")[1]: line.split(" | ")[-1].rstrip(" |") for line in
+              (tmp_path / "vision_metaworld.md").read_text().splitlines() if line.startswith("| peg-insert-side |")}
+    assert stages["H3DP [ours, cpu_pmask_x3]"].startswith("+0.00 / ")
+    assert stages["H3DP (train condition: stage) [ours, cpu_pmask_x3]"].startswith("+2.07 / ")
     assert blind in (tmp_path / "vision_metaworld.md").read_text()
     latex = (tmp_path / "vision_metaworld.tex").read_text()
     # bold per task: the highest reliance on peg-insert-side and on shelf-place, both H3DP's

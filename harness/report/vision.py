@@ -61,26 +61,42 @@ def _task_table(df: pd.DataFrame, columns: list[str], method_key, cells_of) -> t
     return cells_frame.fillna("—"), means_frame
 
 
+def _signed(value: float) -> str:
+    """A reliance to 2 decimals with its sign; one that rounds to 0 is +0.00 (a probe's -0.0004 is
+    noise, not a sign)."""
+    return f"{round(value, 2) + 0.0:+.2f}"  # + 0.0 turns -0.0 into 0.0
+
+
 def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rows: (task, method); the final vision reliance (mean ± std over seeds) beside the success it
-    goes with; only runs that measured reliance."""
+    goes with, and, for a policy whose condition changes along the reverse process (H3DP's stages),
+    the final reliance of each stage's timesteps, mean over seeds; only runs that measured reliance."""
     df = runs[(runs.suite == suite)].assign(reliance=lambda d: d.vision.map(final_reliance)).dropna(
         subset=["reliance"])
 
     def cells_of(runs_of_task: pd.DataFrame) -> dict:
         success = runs_of_task.success
-        return {"reliance": _mean_cell(runs_of_task.reliance, 3),
-                "success (%)": (f"{success.mean():.1f}", float(success.mean()))}
+        cells = {"reliance": _mean_cell(runs_of_task.reliance, 3),
+                 "success (%)": (f"{success.mean():.1f}", float(success.mean()))}
+        stages = [vision[-1].reliance_by_stage for vision in runs_of_task.vision]
+        if stages[0] and all(len(s) == len(stages[0]) for s in stages):  # seeds of one policy share its stages
+            cells[BY_STAGE] = (" / ".join(_signed(v) for v in np.mean(stages, axis=0)), np.nan)
+        return cells
 
-    return _task_table(df, ["reliance", "success (%)"], method_key, cells_of)
+    cells, means = _task_table(df, ["reliance", "success (%)", BY_STAGE], method_key, cells_of)
+    if (cells[BY_STAGE] == "—").all():  # no policy with stages: no column of dashes
+        cells, means = cells.drop(columns=BY_STAGE), means.drop(columns=BY_STAGE)
+    return cells, means
+
+
+BY_STAGE = "by stage (1 = coarsest)"
 
 
 def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rows: (task, method); its seeds (runs, one a seed) and training steps per epoch, then per
     evaluation epoch (the epochs at which some run of the suite was both evaluated and probed) the
     reliance of every run probed then, mean ± std over them ((n=N) where fewer than its seeds were):
-    when each method began to read its images. A mean that rounds to 0 is +0.00 (a probe's -0.0004 is
-    noise, not a sign). No cell is marked best (a higher reliance is not a better policy)."""
+    when each method began to read its images. No cell is marked best (a higher reliance is not a better policy)."""
     df = runs[(runs.suite == suite) & runs.vision.map(bool)]
     probed = [{probe.epoch: probe for probe in vision} for vision in df.vision]
     evaluated = [{e.epoch for e in evaluations} for evaluations in df.evaluations]
@@ -97,8 +113,7 @@ def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple
             if not values.empty:
                 spread = f" ± {values.std(ddof=0):.2f}" if len(values) > 1 else ""
                 fewer = f" (n={len(values)})" if len(values) < seeds else ""
-                mean = round(values.mean(), 2) + 0.0  # + 0.0: -0.0 prints as +0.00
-                cells[f"epoch {epoch}"] = (f"{mean:+.2f}{spread}{fewer}", float(values.mean()))
+                cells[f"epoch {epoch}"] = (f"{_signed(values.mean())}{spread}{fewer}", float(values.mean()))
         return cells
 
     columns = ["seeds", "steps per epoch", *(f"epoch {epoch}" for epoch in epochs)]

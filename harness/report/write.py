@@ -72,7 +72,8 @@ VISION_TABLES = (
     ("vision", lambda runs: runs.vision.map(bool), vision.vision_table,
      "Vision reliance (not a paper table): the final weights' relative rise of the held-out loss when the visual "
      "input is shuffled across windows (harness.evaluate.vision; about 0: the policy acts from proprioception alone), "
-     "mean $\\pm$ std over seeds, beside the runs' mean success. "),
+     "mean $\\pm$ std over seeds, beside the runs' mean success; for a policy whose condition changes along the "
+     "reverse process (H3DP's coarse-to-fine stages), the reliance of each stage's timesteps, mean over seeds. "),
     ("reliance_by_epoch", lambda runs: runs.vision.map(bool), vision.reliance_by_epoch_table,
      "Vision reliance during training (not a paper table): at each evaluation epoch, the reliance of the weights "
      "evaluated then (the same probe as above, on the same held-out windows), mean $\\pm$ std over the seeds probed "
