@@ -67,6 +67,10 @@ def _signed(value: float) -> str:
     return f"{round(value, 2) + 0.0:+.2f}"  # + 0.0 turns -0.0 into 0.0
 
 
+# The vision table's column of each coarse-to-fine stage's reliance (H3DP's stage 1: f̂_1, the 1×1 scale).
+BY_STAGE = "by stage (1 = coarsest)"
+
+
 def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rows: (task, method); the final vision reliance (mean ± std over seeds) beside the success it
     goes with, and, for a policy whose condition changes along the reverse process (H3DP's stages),
@@ -89,14 +93,12 @@ def vision_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFra
     return cells, means
 
 
-BY_STAGE = "by stage (1 = coarsest)"
-
-
 def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rows: (task, method); its seeds (runs, one a seed) and training steps per epoch, then per
     evaluation epoch (the epochs at which some run of the suite was both evaluated and probed) the
     reliance of every run probed then, mean ± std over them ((n=N) where fewer than its seeds were):
-    when each method began to read its images. No cell is marked best (a higher reliance is not a better policy)."""
+    when each method began to read its images. No cell is marked best (a higher reliance is not a
+    better policy)."""
     df = runs[(runs.suite == suite) & runs.vision.map(bool)]
     probed = [{probe.epoch: probe for probe in vision} for vision in df.vision]
     evaluated = [{e.epoch for e in evaluations} for evaluations in df.evaluations]
