@@ -11,6 +11,9 @@ Writes into --out:
   cost_<suite>.md              (with per_task) each row's runs and their wall and CPU hours
   runs_<suite>.md              (with per_task) every finished run, a line each: success, reliance, fit,
                                cost, commit and folder
+  vision_<suite>, reliance_by_epoch_<suite>, vision_inputs_<suite>, offline_fit_<suite>  (with per_task,
+                               where runs have them) does each policy read its images, and fit its demos:
+                               a row per (task, method) (VISION_TABLES below)
   intervals_<suite>.{tex,md}, probability_of_improvement_<suite>.png   (--ci) rliable's intervals
   vision_comparison_<suite>.md (--ci) each pair of rows compared where both use vision, with a verdict
 Success is in percent; per seed it is the top-k metric of Section 4.1.1 (see harness.evaluate.metrics).
