@@ -115,12 +115,11 @@ def reliance_by_epoch_table(runs: pd.DataFrame, suite: str, method_key) -> tuple
             if not values.empty:
                 spread = f" ± {values.std(ddof=0):.2f}" if len(values) > 1 else ""
                 fewer = f" (n={len(values)})" if len(values) < seeds else ""
-                cells[f"epoch {epoch}"] = (f"{_signed(values.mean())}{spread}{fewer}", float(values.mean()))
+                cells[f"epoch {epoch}"] = (f"{_signed(values.mean())}{spread}{fewer}", np.nan)  # no bold mark
         return cells
 
-    columns = ["seeds", "steps per epoch", *(f"epoch {epoch}" for epoch in epochs)]
-    cells, means = _task_table(df, columns, method_key, cells_of)
-    return cells, pd.DataFrame(index=means.index, columns=means.columns, dtype=float)
+    return _task_table(df, ["seeds", "steps per epoch", *(f"epoch {epoch}" for epoch in epochs)], method_key,
+                       cells_of)
 
 
 # The order of the inputs' columns; a policy's key is placed by its first prefix here (DP3's
