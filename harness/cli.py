@@ -10,6 +10,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 
 import yaml
@@ -623,8 +624,12 @@ class _AbandonedTasks(logging.Filter):
 def _silence_abandoned_reads() -> None:
     """After Ctrl-C or SIGTERM, zarr's reads still in flight on its I/O thread are abandoned on
     purpose; asyncio would log each as "Task was destroyed but it is pending!" when the interpreter
-    exits, burying the one line that says why the process stopped. Other asyncio errors still show."""
+    exits, burying the one line that says why the process stopped. Other asyncio errors still show.
+    A signal that lands while zarr's sync wrapper has made a read's coroutine but not yet handed it to
+    the loop leaves that coroutine unawaited, and Python warns so (four lines a coroutine) when the
+    traceback holding it is freed: those warnings are the same abandoned reads and are dropped too."""
     logging.getLogger("asyncio").addFilter(_ABANDONED_TASKS)  # one instance: a second call adds nothing
+    warnings.filterwarnings("ignore", message=r"coroutine '.*' was never awaited", category=RuntimeWarning)
 
 
 _ABANDONED_TASKS = _AbandonedTasks()

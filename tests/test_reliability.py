@@ -382,6 +382,31 @@ def test_sigterm_during_zarr_reads_prints_one_line_not_asyncio_noise(tmp_path):
     assert proc.returncode == 143 and err.strip().splitlines() == ["error: terminated (SIGTERM)"], err
 
 
+UNAWAITED_AT_SIGTERM = """
+import argparse, sys
+from harness import cli
+
+async def read():  # a zarr read whose coroutine was made but not yet handed to zarr's loop
+    pass
+
+def stopped_mid_read(args):
+    pending = read()  # held by the traceback until main's except block ends, as in zarr's sync wrapper
+    raise cli.Terminated()
+
+parser = argparse.ArgumentParser()
+parser.set_defaults(func=stopped_mid_read)
+cli.build_parser = lambda: parser
+sys.exit(cli.main([]))
+"""
+
+
+def test_a_read_coroutine_left_unawaited_by_sigterm_prints_no_warning():
+    """The CI run of stop 49 met this under load: the signal landed between zarr making a read's
+    coroutine and scheduling it, and Python's four-line "never awaited" warning followed the error."""
+    proc = subprocess.run([sys.executable, "-c", UNAWAITED_AT_SIGTERM], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 143 and proc.stderr.strip().splitlines() == ["error: terminated (SIGTERM)"], proc.stderr
+
+
 def test_a_second_collector_waits_for_the_first(tmp_path):
     lock = tmp_path / ".d.zarr.lock"
     holder = subprocess.Popen([sys.executable, "-c", HOLD.replace("time.sleep(60)", "time.sleep(1.5)"), str(lock)],
