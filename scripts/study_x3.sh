@@ -2,7 +2,9 @@
 # Issue 31's study at `cpu_pmask_x3` (results/README.md, "The study at `cpu_pmask_x3`"), run the way
 # its sessions run it: one worker per core over the job list below, in its order (seed 0 of every
 # method first, then seed 1 of the DP and H3DP rows on peg-insert-side; from there the rows of the
-# reading rule's primary pairs first (DP, DP (w/ depth), H3DP), then the stage variant's, DP3's last). `harness run` itself skips a job
+# reading rule's primary pairs first (DP, DP (w/ depth), H3DP; DP's and DP (w/ depth)'s before H3DP's,
+# as they take 1-1.5 h against H3DP's 2-2.5 h, so that a three-hour session ends whole runs rather than
+# checkpoints that a fresh machine loses), then the stage variant's, DP3's last). `harness run` itself skips a job
 # that is complete or held by the other worker and resumes one from its checkpoint, so a worker can
 # be killed and started again at any time. After a job completes, a worker also
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
@@ -143,12 +145,12 @@ peg-insert-side h3dp 1
 peg-insert-side h3dp-stage-condition 1
 shelf-place dp 1
 shelf-place dp_depth 1
-shelf-place h3dp 1
 peg-insert-side dp 2
-peg-insert-side dp_depth 2
-peg-insert-side h3dp 2
 shelf-place dp 2
+peg-insert-side dp_depth 2
 shelf-place dp_depth 2
+shelf-place h3dp 1
+peg-insert-side h3dp 2
 shelf-place h3dp 2
 shelf-place h3dp-stage-condition 1
 peg-insert-side h3dp-stage-condition 2
