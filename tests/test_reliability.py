@@ -15,7 +15,7 @@ from helpers import write_random_store
 
 from harness.atomic import HOST, remove_stale_temps, write_text_atomic
 from harness.budgets import resolve
-from harness.cli import main
+from harness.cli import Terminated, main
 from harness.data.demo_store import DemoDataset, DemoWriter, check_output_dir
 from harness.errors import HarnessError
 from harness.jobs.runner import _prepare_run_dir, demo_path, ensure_demos, run_one
@@ -33,9 +33,9 @@ def cli(capsys, *argv):
 
 
 def dead_pid() -> int:
-    proc = subprocess.Popen([sys.executable, "-c", "pass"])
-    proc.wait()
-    return proc.pid
+    """A pid no process has: the kernel hands out pids below pid_max (a reaped child's pid would do,
+    until a busy machine gives it to a new process)."""
+    return int(Path("/proc/sys/kernel/pid_max").read_text())
 
 
 # --- 3. numbers and budget values, checked before any work ------------------------------------
@@ -352,6 +352,51 @@ def test_the_grid_summary_counts_a_run_held_elsewhere_as_skipped_not_finished(tm
                         "run again when it ends)"), lines
 
 
+RECORD = Path(__file__).resolve().parent.parent / "results" / "first_command" / "with_blind_control" / "smoke" \
+    / "button-press-topdown" / "dp" / "quick" / "seed_0" / "run.json"
+
+
+def _running_job(root: Path):
+    """A job whose run record says `running`, as a killed worker leaves it."""
+    from harness.jobs.grid import TrainJob
+
+    job = TrainJob(type("S", (), {"name": "smoke"})(), "button-press-topdown", resolve("smoke", "metaworld", "dp"), 0)
+    run_dir = RunDir.of(root, job.identity)
+    run_dir.path.mkdir(parents=True)
+    run_dir.record_path.write_text(json.dumps({**json.loads(RECORD.read_text()), "status": "running"}))
+    return job, run_dir
+
+
+def test_a_stopped_ray_grid_waits_for_its_killed_worker_to_let_go_before_recording_the_run(tmp_path):
+    """Ray's force-cancel and shutdown return before the worker process has exited and freed its
+    run's lock: a worker that lets go a moment later still has its run recorded `interrupted`."""
+    from harness.jobs.backends import _record_killed_runs
+
+    job, run_dir = _running_job(tmp_path)
+    worker = subprocess.Popen([sys.executable, "-c", HOLD.replace("time.sleep(60)", "time.sleep(1.0)"),
+                               str(run_dir.lock)], stdout=subprocess.PIPE, text=True)
+    assert worker.stdout.readline().strip() == "held"
+    _record_killed_runs([job], tmp_path, Terminated())
+    worker.wait()
+    record = json.loads(run_dir.record_path.read_text())
+    assert record["status"] == "interrupted" and record["error"] == "Terminated: stopped by SIGTERM", record
+
+
+def test_a_stopped_ray_grid_leaves_a_run_whose_lock_stays_held(tmp_path, monkeypatch):
+    from harness.jobs import backends
+
+    monkeypatch.setattr(backends, "KILLED_WORKER_EXIT_SECONDS", 0.5)
+    job, run_dir = _running_job(tmp_path)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(run_dir.lock)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        backends._record_killed_runs([job], tmp_path, Terminated())
+        assert json.loads(run_dir.record_path.read_text())["status"] == "running"
+    finally:
+        holder.kill()
+        holder.wait()
+
+
 READ_FOREVER = """
 import argparse, sys
 from harness import cli
@@ -408,17 +453,25 @@ def test_a_read_coroutine_left_unawaited_by_sigterm_prints_no_warning():
 
 
 def test_a_second_collector_waits_for_the_first(tmp_path):
+    """The holder lets go only once the second has said it waits (no sleep to outlast on a busy machine)."""
     lock = tmp_path / ".d.zarr.lock"
-    holder = subprocess.Popen([sys.executable, "-c", HOLD.replace("time.sleep(60)", "time.sleep(1.5)"), str(lock)],
-                              stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD.replace("time.sleep(60)", "sys.stdin.read()"), str(lock)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "held"
     waited = []
-    started = time.perf_counter()
+
+    def on_wait(who: str) -> None:
+        waited.append(who)
+        holder.stdin.close()  # the holder ends, and its lock with it
+
     second = Lock(lock)
-    assert second.acquire(wait=True, poll_seconds=0.1, on_wait=waited.append)
-    second.release()
-    holder.wait()
-    assert waited == [f"pid {holder.pid} on {HOST}"] and time.perf_counter() - started > 0.5
+    try:
+        assert second.acquire(wait=True, poll_seconds=0.1, on_wait=on_wait)
+        second.release()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert waited == [f"pid {holder.pid} on {HOST}"]
 
 
 # --- 7. leftovers of killed processes are removed; results keep the user's umask ------------------

@@ -18,6 +18,7 @@ import signal
 import socket
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -246,25 +247,38 @@ class RayBackend(GridBackend):
                 bar.close()
             ray.shutdown()
             if stopped is not None:
-                _record_killed_runs(grid, settings.out_root, stopped)
+                _record_killed_runs(list(pending.values()), settings.out_root, stopped)
 
 
-def _record_killed_runs(grid: Grid, out_root: Path, exc: BaseException) -> None:
-    """Runs whose worker was killed, left `running` with no process behind them (their lock is free):
-    recorded `interrupted` (by Ctrl-C or SIGTERM, as `exc` says), as a stop of the local backend records them."""
-    for job in grid.train:
+# How long a stopped grid waits, in all, for its killed workers to exit and let go of their runs' locks:
+# neither Ray's force-cancel nor its shutdown waits for a worker process to end.
+KILLED_WORKER_EXIT_SECONDS = 20.0
+
+
+def _record_killed_runs(jobs: list[TrainJob], out_root: Path, exc: BaseException) -> None:
+    """The runs of the jobs a stop cancelled, left `running` with no process behind them: recorded
+    `interrupted` (by Ctrl-C or SIGTERM, as `exc` says), as a stop of the local backend records them. A
+    run's lock is free once its killed worker has exited; one still held after KILLED_WORKER_EXIT_SECONDS
+    (a worker on an unreachable node, or a job another process held all along) keeps its record."""
+    deadline = time.monotonic() + KILLED_WORKER_EXIT_SECONDS
+    for job in jobs:
         run_dir = RunDir.of(out_root, job.identity)
-        lock = Lock(run_dir.lock)
-        if not run_dir.record_path.exists() or not lock.acquire(wait=False):
+        if not run_dir.record_path.exists():
             continue
-        try:
-            record = run_dir.record()
-            if record is not None and record.status == "running":
-                run_dir.mark_interrupted(record, exc)
-        except HarnessError:  # an unreadable record: the next run of it says so
-            pass
-        finally:
-            lock.release()
+        lock = Lock(run_dir.lock)
+        while not lock.acquire(wait=False):
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+        else:
+            try:
+                record = run_dir.record()
+                if record is not None and record.status == "running":
+                    run_dir.mark_interrupted(record, exc)
+            except HarnessError:  # an unreadable record: the next run of it says so
+                pass
+            finally:
+                lock.release()
 
 
 def make_backend(name: str, address: str | None = None, num_cpus: int | None = None) -> GridBackend:
