@@ -18,6 +18,9 @@
 # diagnostics at DIAG_CODE's, which each file records.
 #
 # usage: scripts/study_x3.sh WORKER      start one per core, a few seconds apart (e.g. A, then B)
+# On a machine without runs/pmask_x3 (a fresh one), copy the committed records there first
+# (`mkdir -p runs/pmask_x3 && cp -a results/study_x3/metaworld runs/pmask_x3/`): they count as done, and,
+# without weights, the diagnostics below pass them by.
 # env:   STUDY_CODE  a worktree at STUDY_COMMIT (default: ../study beside this checkout;
 #                    make it with `git worktree add --detach ../study 4a1a45d`)
 #        DIAG_CODE   the checkout the diagnostics run from (default: this one), refused with uncommitted
