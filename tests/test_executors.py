@@ -67,7 +67,9 @@ def test_temporal_ensembling_weights_overlapping_chunks_like_act():
 
 
 def test_async_predicts_in_the_background_and_never_acts_from_the_future():
-    policy = StepEncodingPolicy(delay=0.03)
+    # A prediction takes 10x a step, so one prediction per step would need every step of the acting
+    # thread to stall for 0.1 s: the bound below holds on a loaded machine too.
+    policy = StepEncodingPolicy(delay=0.1)
     actions = run(ChunkActor(policy, SPEC, Execution(asynchronous=True)), 12, step_seconds=0.01)
     assert "MainThread" not in policy.thread_names  # inference ran on the worker thread
     for step, action in enumerate(actions):
