@@ -1,12 +1,10 @@
 #!/usr/bin/env bash
 # Issue 31's study at `cpu_pmask_x3` (results/README.md, "The study at `cpu_pmask_x3`"), run the way
-# its sessions run it: one worker per core over the job list below, in its order (seed 0 of every
-# method first, then seed 1 of the DP and H3DP rows on peg-insert-side; from there the rows of the
-# reading rule's primary pairs first (DP, DP (w/ depth), H3DP; DP's and DP (w/ depth)'s before H3DP's,
-# as they take 1-1.5 h against H3DP's 2-2.5 h, so that a three-hour session ends whole runs rather than
-# checkpoints that a fresh machine loses), then the stage variant's, DP3's last). `harness run` itself skips a job
-# that is complete or held by the other worker and resumes one from its checkpoint, so a worker can
-# be killed and started again at any time. After a job completes, a worker also
+# its sessions run it: workers over the job list below, in its order (seed 0 of every method first,
+# then seed 1 of the DP and H3DP rows on peg-insert-side; from there the rows of the reading rule's
+# primary pairs first (DP, DP (w/ depth), H3DP), then the stage variant's, DP3's last). `harness run`
+# itself skips a job that is complete or held by another worker and resumes one from its checkpoint,
+# so a worker can be killed and started again at any time. After a job completes, a worker also
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
 #     diagnostic of coarse-to-fine inference (eval_20_hierarchical_action-false.json), and measures
 #     their offline fit so too (offline_fit_hierarchical_action-false.json),
@@ -17,7 +15,12 @@
 # each once. Training runs at the study's one code version (STUDY_COMMIT, from its own worktree); the
 # diagnostics at DIAG_CODE's, which each file records.
 #
-# usage: scripts/study_x3.sh WORKER      start one per core, a few seconds apart (e.g. A, then B)
+# usage: scripts/study_x3.sh WORKER      (a second worker, started a few seconds later, shares the list)
+# On this 2-core machine run one worker at 2 torch threads (the default): an H3DP (Eq. 5) epoch on
+# shelf-place takes ~17 s so (seed 1, the sixteenth session), against ~52 s beside a second worker's
+# 1-thread job (seed 0's train.jsonl), so one worker finishes a run in ~50 min, within a session (a
+# machine that comes up fresh each session keeps only the runs that finish in it), and gets through
+# more runs an hour than two. A run's record gives its torch threads (device_name).
 # On a machine without runs/pmask_x3 (a fresh one), copy the committed records there first
 # (`mkdir -p runs/pmask_x3 && cp -a results/study_x3/metaworld runs/pmask_x3/`): they count as done, and,
 # without weights, the diagnostics below pass them by.
@@ -27,10 +30,11 @@
 #                    changes (each file records its code SHA); name a clean worktree while this one is edited
 #        RUNS        the results store (default: runs/pmask_x3)    DATA  demo stores (default: data)
 #        LOGS        one log a job (default: runs/logs)
+#        THREADS     torch threads a job (default: the machine's cores, for one worker)
 # bash reads a script as it runs it: change this file (or check out another version) only while no
 # worker runs.
-# Afterwards: `harness export --runs runs/pmask_x3 --into results/study_x3` and
-# `harness report --runs results/study_x3 --out DIR --table per_task --ci`.
+# Afterwards: scripts/study_x3_tables.sh (`harness export` into results/study_x3, then the report's
+# tables and figures from the committed records).
 set -u
 STUDY_COMMIT=4a1a45d
 # The budget file the study's records were trained under (it postdates STUDY_COMMIT, so it is read from
@@ -60,7 +64,7 @@ if [ -n "$(git -C "$diag" status --porcelain --untracked-files=no 2>&1)" ]; then
   exit 2
 fi
 mkdir -p "$logs"
-export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl OMP_NUM_THREADS=1
+export OMP_WAIT_POLICY=PASSIVE MUJOCO_GL=egl OMP_NUM_THREADS=${THREADS:-$(nproc)}
 
 # A job runs in the background and the worker waits on it, so a signal to the worker reaches it at
 # once (bash defers a trap until a foreground child ends): the job is stopped, the step's lock
@@ -151,8 +155,8 @@ shelf-place dp_depth 1
 peg-insert-side dp 2
 shelf-place dp 2
 peg-insert-side dp_depth 2
-shelf-place dp_depth 2
 shelf-place h3dp 1
+shelf-place dp_depth 2
 peg-insert-side h3dp 2
 shelf-place h3dp 2
 shelf-place h3dp-stage-condition 1
