@@ -109,10 +109,14 @@ once() {  # once RUN FILE-IT-WRITES STEP-ARGS...
 
 while read -r task policy seed; do
   log=$logs/${task}_${policy}_s${seed}.log
-  echo "$(date -u +%FT%H:%M) $worker -> $task $policy seed $seed" >> "$logs/queue.log"
-  step "$log" "$study" "$python" -m harness.cli run --suite metaworld --tasks "$task" --policies "$policy" --seeds 1 \
-    --first-seed "$seed" --budget "$budget" --out "$runs" --data "$data" --quiet
   run=$runs/metaworld/$task/$policy/cpu_pmask_x3/seed_$seed
+  # a finished run is passed to its diagnostics without `harness run`, whose start-up (imports, the
+  # demo store's hash) takes ~20 s a job; the budget's hash, checked above, is the one it trained under
+  if ! grep -q '"status": "complete"' "$run/run.json" 2>/dev/null; then
+    echo "$(date -u +%FT%H:%M) $worker -> $task $policy seed $seed" >> "$logs/queue.log"
+    step "$log" "$study" "$python" -m harness.cli run --suite metaworld --tasks "$task" --policies "$policy" \
+      --seeds 1 --first-seed "$seed" --budget "$budget" --out "$runs" --data "$data" --quiet
+  fi
   # the steps after training need its weights (a record copied from an earlier machine has none)
   grep -q '"status": "complete"' "$run/run.json" 2>/dev/null && [ -e "$run/checkpoints/policy.pt" ] || continue
   if [[ $policy == h3dp* ]]; then
@@ -157,8 +161,8 @@ shelf-place dp 2
 peg-insert-side dp_depth 2
 shelf-place h3dp 1
 shelf-place dp_depth 2
-peg-insert-side h3dp 2
 shelf-place h3dp 2
+peg-insert-side h3dp 2
 shelf-place h3dp-stage-condition 1
 peg-insert-side h3dp-stage-condition 2
 shelf-place h3dp-stage-condition 2
