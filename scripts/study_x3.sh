@@ -160,8 +160,8 @@ peg-insert-side dp 2
 shelf-place dp 2
 peg-insert-side dp_depth 2
 shelf-place h3dp 1
-shelf-place dp_depth 2
 shelf-place h3dp 2
+shelf-place dp_depth 2
 peg-insert-side h3dp 2
 shelf-place h3dp-stage-condition 1
 peg-insert-side h3dp-stage-condition 2
