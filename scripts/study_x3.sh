@@ -107,18 +107,20 @@ once() {  # once RUN FILE-IT-WRITES STEP-ARGS...
   lock=""
 }
 
+complete() { grep -q '"status": "complete"' "$1/run.json" 2>/dev/null; }  # complete RUN: its record says so
+
 while read -r task policy seed; do
   log=$logs/${task}_${policy}_s${seed}.log
   run=$runs/metaworld/$task/$policy/cpu_pmask_x3/seed_$seed
   # a finished run is passed to its diagnostics without `harness run`, whose start-up (imports, the
   # demo store's hash) takes ~20 s a job; the budget's hash, checked above, is the one it trained under
-  if ! grep -q '"status": "complete"' "$run/run.json" 2>/dev/null; then
+  if ! complete "$run"; then
     echo "$(date -u +%FT%H:%M) $worker -> $task $policy seed $seed" >> "$logs/queue.log"
     step "$log" "$study" "$python" -m harness.cli run --suite metaworld --tasks "$task" --policies "$policy" \
       --seeds 1 --first-seed "$seed" --budget "$budget" --out "$runs" --data "$data" --quiet
   fi
   # the steps after training need its weights (a record copied from an earlier machine has none)
-  grep -q '"status": "complete"' "$run/run.json" 2>/dev/null && [ -e "$run/checkpoints/policy.pt" ] || continue
+  complete "$run" && [ -e "$run/checkpoints/policy.pt" ] || continue
   if [[ $policy == h3dp* ]]; then
     once "$run" "$run/eval_20_hierarchical_action-false.json" "$log" "$diag" "$python" -m harness.cli eval \
       --run "$run" --episodes 20 --workers 1 --option "$policy.hierarchical_action=false"
