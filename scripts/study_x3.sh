@@ -2,7 +2,9 @@
 # Issue 31's study at `cpu_pmask_x3` (results/README.md, "The study at `cpu_pmask_x3`"), run the way
 # its sessions run it: workers over the job list below, in its order (seed 0 of every method first,
 # then seed 1 of the DP and H3DP rows on peg-insert-side; from there the rows of the reading rule's
-# primary pairs first (DP, DP (w/ depth), H3DP), then the stage variant's, DP3's last). `harness run`
+# primary pairs first (DP, DP (w/ depth), H3DP), then DP3's, one of item 5's methods, and the stage
+# variant's, our named deviation, last; its shelf-place seed 1 was under way when DP3 moved ahead of
+# it). `harness run`
 # itself skips a job that is complete or held by another worker and resumes one from its checkpoint,
 # so a worker can be killed and started again at any time. After a job completes, a worker also
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
@@ -166,12 +168,12 @@ shelf-place h3dp 2
 shelf-place dp_depth 2
 peg-insert-side h3dp 2
 shelf-place h3dp-stage-condition 1
-peg-insert-side h3dp-stage-condition 2
-shelf-place h3dp-stage-condition 2
 shelf-place dp3 0
 peg-insert-side dp3 1
 shelf-place dp3 1
 peg-insert-side dp3 2
 shelf-place dp3 2
+peg-insert-side h3dp-stage-condition 2
+shelf-place h3dp-stage-condition 2
 JOBS
 echo "$(date -u +%FT%H:%M) $worker done" >> "$logs/queue.log"
