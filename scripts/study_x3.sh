@@ -4,7 +4,8 @@
 # then seed 1 of the DP and H3DP rows on peg-insert-side; from there the rows of the reading rule's
 # primary pairs first (DP, DP (w/ depth), H3DP), then DP3's, one of item 5's methods, and the stage
 # variant's, our named deviation, last; its shelf-place seed 1 was under way when DP3 moved ahead of
-# it). `harness run`
+# it; the shelf-place runs, the shorter, go ahead of peg-insert-side's where that lets a session's
+# ~180 min finish one more run). `harness run`
 # itself skips a job that is complete or held by another worker and resumes one from its checkpoint,
 # so a worker can be killed and started again at any time. After a job completes, a worker also
 #   - re-evaluates an H3DP run's final weights with f̂_K at every stage (20 episodes), the study's
@@ -169,11 +170,11 @@ shelf-place dp_depth 2
 peg-insert-side h3dp 2
 shelf-place h3dp-stage-condition 1
 shelf-place dp3 0
-peg-insert-side dp3 1
 shelf-place dp3 1
-peg-insert-side dp3 2
-shelf-place dp3 2
-peg-insert-side h3dp-stage-condition 2
 shelf-place h3dp-stage-condition 2
+peg-insert-side dp3 1
+shelf-place dp3 2
+peg-insert-side dp3 2
+peg-insert-side h3dp-stage-condition 2
 JOBS
 echo "$(date -u +%FT%H:%M) $worker done" >> "$logs/queue.log"
