@@ -201,7 +201,9 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
     # reliance at each evaluation epoch: when each method began to read its images
     curve = (tmp_path / "reliance_by_epoch_metaworld.md").read_text()
     assert curve.startswith("| task | method | seeds | steps per epoch | epoch 0 | epoch 15 |")
-    assert "| peg-insert-side | DP3 [ours, cpu_pmask_x3] | 1 | 51 | +0.00 | +3.44 | +6.32 |" in curve
+    # DP's three seeds there are complete, so this row stays as the study adds runs
+    assert ("| peg-insert-side | DP [ours, cpu_pmask_x3] | 3 | 51 |"
+            + " +0.00 ± 0.00 | +0.00 ± 0.00 | +0.07 ± 0.08 |") in curve
     assert ("| peg-insert-side | DP (blind: proprioception only) [ours, cpu_pmask_x3] | 3 | 51 |"
             + " +0.00 ± 0.00 |" * 11) in curve
     # a seed probed at fewer epochs (cut off, or another schedule) is counted where it was
