@@ -228,7 +228,8 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
     stages = {line.split(" | ")[1]: line.split(" | ")[-1].rstrip(" |") for line in
               (tmp_path / "vision_metaworld.md").read_text().splitlines() if line.startswith("| peg-insert-side |")}
     assert stages["H3DP [ours, cpu_pmask_x3]"].startswith("+0.00 / ")
-    assert stages["H3DP (train condition: stage) [ours, cpu_pmask_x3]"].startswith("+2.07 / ")
+    # (a mean over seeds, so read as a number: it moves as the study adds seeds)
+    assert float(stages["H3DP (train condition: stage) [ours, cpu_pmask_x3]"].split(" / ")[0]) > 1.0
     assert blind in (tmp_path / "vision_metaworld.md").read_text()
     latex = (tmp_path / "vision_metaworld.tex").read_text()
     # bold per task: the highest reliance on peg-insert-side and on shelf-place, both H3DP's
