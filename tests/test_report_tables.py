@@ -176,6 +176,7 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
     measure made the offline fit 41 columns wide), the best cell bold within its task. Every LaTeX
     table and caption escapes its underscores and tildes (an unescaped one stopped pdflatex), and they
     compile."""
+    import json
     import re
     import shutil
     import subprocess
@@ -228,8 +229,12 @@ def test_a_many_task_study_s_figures_wrap_into_rows_and_its_vision_tables_run_a_
     stages = {line.split(" | ")[1]: line.split(" | ")[-1].rstrip(" |") for line in
               (tmp_path / "vision_metaworld.md").read_text().splitlines() if line.startswith("| peg-insert-side |")}
     assert stages["H3DP [ours, cpu_pmask_x3]"].startswith("+0.00 / ")
-    # (a mean over seeds, so read as a number: it moves as the study adds seeds)
-    assert float(stages["H3DP (train condition: stage) [ours, cpu_pmask_x3]"].split(" / ")[0]) > 1.0
+    # its stage-1 cell is the mean over its seeds' last probes, so it is checked against the records
+    # themselves (it moves as the study adds seeds), and it reads: above +1.0
+    stage_1 = [json.loads(path.read_text().splitlines()[-1])["reliance_by_stage"][0] for path in
+               study.glob("metaworld/peg-insert-side/h3dp-stage-condition/cpu_pmask_x3/seed_*/vision.jsonl")]
+    cell = stages["H3DP (train condition: stage) [ours, cpu_pmask_x3]"].split(" / ")[0]
+    assert len(stage_1) >= 2 and cell == f"{sum(stage_1) / len(stage_1):+.2f}" and float(cell) > 1.0, (cell, stage_1)
     assert blind in (tmp_path / "vision_metaworld.md").read_text()
     latex = (tmp_path / "vision_metaworld.tex").read_text()
     # bold per task: the highest reliance on peg-insert-side and on shelf-place, both H3DP's
